@@ -1,0 +1,49 @@
+cmake_minimum_required(VERSION 3.18)
+project(erlvlm LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+option(ERLVLM_BUILD_TESTS "Build the GoogleTest suites" ON)
+option(ERLVLM_BUILD_BENCH "Build the Google Benchmark programs" ON)
+
+find_program(CCACHE_PROGRAM ccache)
+if(CCACHE_PROGRAM)
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
+endif()
+
+find_package(Threads REQUIRED)
+find_package(nlohmann_json REQUIRED)
+find_package(yaml-cpp REQUIRED)
+find_package(fmt REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+# Torch's CMake config adds -D_GLIBCXX_USE_CXX11_ABI and its include dirs.
+find_package(Torch REQUIRED)
+
+include_directories(${CMAKE_SOURCE_DIR}/include)
+
+# Modules, in dependency order (each may use only the ones before it):
+# core <- env, teacher, reward <- rl <- train <- report <- apps.
+foreach(module core env teacher reward rl train report)
+  if(EXISTS ${CMAKE_SOURCE_DIR}/src/${module}/CMakeLists.txt)
+    add_subdirectory(src/${module})
+  endif()
+endforeach()
+
+add_subdirectory(apps)
+
+if(ERLVLM_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  include(GoogleTest)
+  add_subdirectory(tests)
+endif()
+
+if(ERLVLM_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+  add_subdirectory(bench)
+endif()

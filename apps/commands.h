@@ -1,0 +1,10 @@
+#pragma once
+// Each module's sub-commands register themselves on the top-level CLI here. A command's
+// callback throws erlvlm::Error for bad input; main() prints it as one line and exits 2.
+#include <CLI/CLI.hpp>
+
+namespace erlvlm::cli {
+
+void register_reward_commands(CLI::App& app);  // cmd_reward.cc: reward fit / reward predict
+
+}  // namespace erlvlm::cli

@@ -1,0 +1,48 @@
+#include "erlvlm/core/system.h"
+
+#include <malloc.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <unistd.h>
+
+#include "erlvlm/core/error.h"
+
+namespace erlvlm {
+
+void keep_freed_memory_for_reuse() {
+  // Never hand large blocks to mmap (each would be fresh, page-faulting memory) and never
+  // trim the heap: a freed 300 MB activation buffer is reused by the next step as it is.
+  mallopt(M_MMAP_MAX, 0);
+  mallopt(M_TRIM_THRESHOLD, -1);  // -1 as size_t: never trim
+  mallopt(M_TOP_PAD, 64 << 20);
+}
+
+void write_file_atomic(const std::string& path, const std::string& text) {
+  namespace fs = std::filesystem;
+  fs::path target(path);
+  if (target.has_parent_path()) fs::create_directories(target.parent_path());
+  fs::path tmp = target;
+  tmp += ".tmp." + std::to_string(::getpid());
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw Error("cannot write " + tmp.string());
+    out.write(text.data(), static_cast<std::streamsize>(text.size()));
+    out.flush();
+    if (!out) throw Error("cannot write " + tmp.string() + " (disk full?)");
+  }
+  std::error_code ec;
+  fs::rename(tmp, target, ec);
+  if (ec) throw Error("cannot move " + tmp.string() + " to " + path + ": " + ec.message());
+}
+
+std::string read_file(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw Error(path + ": file not found or unreadable");
+  std::ostringstream os;
+  os << in.rdbuf();
+  return os.str();
+}
+
+}  // namespace erlvlm

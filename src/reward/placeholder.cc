@@ -1,0 +1,1 @@
+// The reward module is being written.

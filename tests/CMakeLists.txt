@@ -1,0 +1,20 @@
+# One GoogleTest program per module; each registers its tests with CTest.
+# ERLVLM_SHARED_DIR points the tests at ../shared (MetaWorld assets) when it exists.
+get_filename_component(ERLVLM_SHARED_DIR ${CMAKE_SOURCE_DIR}/../shared ABSOLUTE)
+
+function(erlvlm_add_test_suite name)
+  cmake_parse_arguments(ARG "" "" "SOURCES;LIBS" ${ARGN})
+  add_executable(${name} ${ARG_SOURCES} ${CMAKE_SOURCE_DIR}/tests/test_main.cc)
+  target_link_libraries(${name} PRIVATE ${ARG_LIBS} GTest::gtest GTest::gmock)
+  target_compile_definitions(${name} PRIVATE
+    ERLVLM_SHARED_DIR="${ERLVLM_SHARED_DIR}"
+    ERLVLM_SOURCE_DIR="${CMAKE_SOURCE_DIR}"
+    ERLVLM_BINARY_DIR="${CMAKE_BINARY_DIR}")
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+endfunction()
+
+foreach(module core env teacher reward rl train report)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${module}/CMakeLists.txt)
+    add_subdirectory(${module})
+  endif()
+endforeach()
