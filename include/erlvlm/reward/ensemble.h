@@ -1,0 +1,69 @@
+#pragma once
+// Reward networks and their ensemble.
+//
+// Image net (ERL-VLM / RL-VLM-F): 4 conv layers (kernels 5,3,3,3; strides 3,2,2,2; channels
+// 16,32,64,128; no padding; ReLU), flatten, one linear to 1, tanh; RGB in [0,1].
+// State-action net: `layers` x `hidden` linear + LeakyReLU, linear to 1, tanh.
+// The ensemble's reward is the mean of its members.
+#include <torch/torch.h>
+
+#include <string>
+#include <vector>
+
+#include "erlvlm/reward/config.h"
+
+namespace erlvlm::reward {
+
+struct ImageRewardNetImpl : torch::nn::Module {
+  explicit ImageRewardNetImpl(int64_t image_size);
+  torch::Tensor forward(const torch::Tensor& images);  // [B,3,S,S] float in [0,1] -> [B]
+  torch::nn::Conv2d conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr};
+  torch::nn::Linear head{nullptr};
+};
+TORCH_MODULE(ImageRewardNet);
+
+struct MlpRewardNetImpl : torch::nn::Module {
+  MlpRewardNetImpl(int64_t input_dim, int64_t hidden, int64_t layers);
+  torch::Tensor forward(const torch::Tensor& inputs);  // [B,D] -> [B]
+  torch::nn::Sequential body{nullptr};
+};
+TORCH_MODULE(MlpRewardNet);
+
+// Smallest square image the conv stack accepts (each layer's output must be >= 1 pixel).
+constexpr int64_t kMinImageSize = 47;
+
+class RewardEnsemble {
+ public:
+  explicit RewardEnsemble(const NetSpec& spec, uint64_t seed = 1);
+
+  const NetSpec& spec() const { return spec_; }
+  int64_t size() const { return static_cast<int64_t>(members_.size()); }
+  std::vector<torch::Tensor> parameters() const;
+
+  // Per-frame rewards of member m. `frames` is uint8 [B,3,S,S] (images, scaled to [0,1] here)
+  // or float [B,D] (state-action vectors). Keeps autograd unless called under NoGradGuard.
+  torch::Tensor member_rewards(int64_t member, const torch::Tensor& frames);
+
+  // Inference, no gradient: rewards of every member [E,B] and their mean [B], in chunks of
+  // `batch` frames so memory stays bounded.
+  torch::Tensor all_member_rewards(const torch::Tensor& frames, int64_t batch = 256);
+  torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
+
+  void train_mode(bool on);
+
+  // A model directory: model.yaml (the spec, enough to rebuild) + member_<i>.pt.
+  void save(const std::string& dir, const std::string& extra_yaml = "") const;
+  static RewardEnsemble load(const std::string& dir);
+
+ private:
+  torch::Tensor to_input(const torch::Tensor& frames);
+  NetSpec spec_;
+  std::vector<torch::nn::AnyModule> members_;
+  std::vector<std::shared_ptr<torch::nn::Module>> modules_;
+  torch::Tensor input_buffer_;  // reused float buffer for uint8 -> float conversion
+};
+
+// Sets libtorch's intra-op threads (and OpenBLAS's, to avoid oversubscription). 0 = all cores.
+void set_compute_threads(int threads);
+
+}  // namespace erlvlm::reward

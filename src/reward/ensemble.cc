@@ -1,0 +1,197 @@
+#include "erlvlm/reward/ensemble.h"
+
+#include <dlfcn.h>
+#include <yaml-cpp/yaml.h>
+
+#include <cmath>
+#include <filesystem>
+#include <thread>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+
+namespace erlvlm::reward {
+namespace fs = std::filesystem;
+
+namespace {
+int64_t conv_out(int64_t size, int64_t kernel, int64_t stride) { return (size - kernel) / stride + 1; }
+
+// The reference's fanin_init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in = in*k*k, bias 0.
+void fanin_init(torch::nn::Conv2d& conv) {
+  torch::NoGradGuard g;
+  auto w = conv->weight;
+  double fan_in = static_cast<double>(w.size(1) * w.size(2) * w.size(3));
+  double bound = 1.0 / std::sqrt(fan_in);
+  w.uniform_(-bound, bound);
+  conv->bias.zero_();
+}
+}  // namespace
+
+ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
+  using torch::nn::Conv2dOptions;
+  conv1 = register_module("conv1", torch::nn::Conv2d(Conv2dOptions(3, 16, 5).stride(3)));
+  conv2 = register_module("conv2", torch::nn::Conv2d(Conv2dOptions(16, 32, 3).stride(2)));
+  conv3 = register_module("conv3", torch::nn::Conv2d(Conv2dOptions(32, 64, 3).stride(2)));
+  conv4 = register_module("conv4", torch::nn::Conv2d(Conv2dOptions(64, 128, 3).stride(2)));
+  for (auto* c : {&conv1, &conv2, &conv3, &conv4}) fanin_init(*c);
+  int64_t s = conv_out(conv_out(conv_out(conv_out(image_size, 5, 3), 3, 2), 3, 2), 3, 2);
+  if (s < 1) throw Error("image_size " + std::to_string(image_size) + " is too small for the reward CNN");
+  head = register_module("head", torch::nn::Linear(128 * s * s, 1));
+  torch::NoGradGuard g;
+  head->weight.uniform_(-1e-3, 1e-3);  // the reference's init_w: start near reward 0
+  head->bias.uniform_(-1e-3, 1e-3);
+}
+
+torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
+  auto h = torch::relu(conv1(x));
+  h = torch::relu(conv2(h));
+  h = torch::relu(conv3(h));
+  h = torch::relu(conv4(h));
+  return torch::tanh(head(h.flatten(1))).squeeze(1);
+}
+
+MlpRewardNetImpl::MlpRewardNetImpl(int64_t input_dim, int64_t hidden, int64_t layers) {
+  body = torch::nn::Sequential();
+  int64_t in = input_dim;
+  for (int64_t i = 0; i < layers; ++i) {
+    body->push_back(torch::nn::Linear(in, hidden));
+    body->push_back(torch::nn::LeakyReLU());
+    in = hidden;
+  }
+  body->push_back(torch::nn::Linear(in, 1));
+  body->push_back(torch::nn::Tanh());
+  register_module("body", body);
+}
+
+torch::Tensor MlpRewardNetImpl::forward(const torch::Tensor& x) { return body->forward(x).squeeze(1); }
+
+RewardEnsemble::RewardEnsemble(const NetSpec& spec, uint64_t seed) : spec_(spec) {
+  torch::manual_seed(seed);
+  for (int64_t m = 0; m < spec.ensemble_size; ++m) {
+    if (spec.kind == NetKind::Cnn) {
+      ImageRewardNet net(spec.image_size);
+      modules_.push_back(net.ptr());
+      members_.emplace_back(net);
+    } else {
+      if (spec.input_dim <= 0) throw Error("the MLP reward net needs input_dim > 0");
+      MlpRewardNet net(spec.input_dim, spec.hidden, spec.layers);
+      modules_.push_back(net.ptr());
+      members_.emplace_back(net);
+    }
+  }
+}
+
+std::vector<torch::Tensor> RewardEnsemble::parameters() const {
+  std::vector<torch::Tensor> all;
+  for (const auto& m : modules_)
+    for (auto& p : m->parameters()) all.push_back(p);
+  return all;
+}
+
+void RewardEnsemble::train_mode(bool on) {
+  for (auto& m : modules_) m->train(on);
+}
+
+torch::Tensor RewardEnsemble::to_input(const torch::Tensor& frames) {
+  if (frames.scalar_type() != torch::kUInt8) return frames.to(torch::kFloat32);
+  // Reuse one float buffer: fresh pages cost more than the conversion itself on this VM.
+  if (!input_buffer_.defined() || input_buffer_.sizes() != frames.sizes())
+    input_buffer_ = torch::empty(frames.sizes(), torch::kFloat32);
+  input_buffer_.copy_(frames).mul_(1.0 / 255.0);
+  return input_buffer_;
+}
+
+torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
+  if (frames.scalar_type() == torch::kUInt8) {
+    // Autograd may keep the input alive: give it its own tensor, not the shared buffer.
+    return members_[member].forward(frames.to(torch::kFloat32).mul_(1.0 / 255.0));
+  }
+  return members_[member].forward(frames.to(torch::kFloat32));
+}
+
+torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, int64_t batch) {
+  c10::InferenceMode guard;
+  const int64_t n = frames.size(0);
+  auto out = torch::empty({size(), n}, torch::kFloat32);
+  for (int64_t start = 0; start < n; start += batch) {
+    int64_t end = std::min(n, start + batch);
+    auto x = to_input(frames.slice(0, start, end));
+    for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
+  }
+  return out;
+}
+
+torch::Tensor RewardEnsemble::mean_rewards(const torch::Tensor& frames, int64_t batch) {
+  return all_member_rewards(frames, batch).mean(0);
+}
+
+void RewardEnsemble::save(const std::string& dir, const std::string& extra_yaml) const {
+  fs::create_directories(dir);
+  YAML::Emitter e;
+  e << YAML::BeginMap;
+  e << YAML::Key << "format" << YAML::Value << "erlvlm-reward-ensemble-1";
+  e << YAML::Key << "net" << YAML::Value << (spec_.kind == NetKind::Cnn ? "cnn" : "mlp");
+  e << YAML::Key << "image_size" << YAML::Value << spec_.image_size;
+  e << YAML::Key << "input_dim" << YAML::Value << spec_.input_dim;
+  e << YAML::Key << "hidden" << YAML::Value << spec_.hidden;
+  e << YAML::Key << "layers" << YAML::Value << spec_.layers;
+  e << YAML::Key << "ensemble_size" << YAML::Value << spec_.ensemble_size;
+  e << YAML::EndMap;
+  for (size_t m = 0; m < modules_.size(); ++m) {
+    auto path = (fs::path(dir) / ("member_" + std::to_string(m) + ".pt")).string();
+    torch::serialize::OutputArchive archive;
+    modules_[m]->save(archive);
+    archive.save_to(path + ".tmp");
+    fs::rename(path + ".tmp", path);
+  }
+  // model.yaml last: a directory with a model.yaml is complete.
+  write_file_atomic((fs::path(dir) / "model.yaml").string(),
+                    std::string(e.c_str()) + "\n" + extra_yaml);
+}
+
+RewardEnsemble RewardEnsemble::load(const std::string& dir) {
+  auto yaml_path = (fs::path(dir) / "model.yaml").string();
+  if (!fs::exists(yaml_path)) throw Error(dir + ": not a reward model directory (no model.yaml)");
+  YAML::Node y;
+  try {
+    y = YAML::LoadFile(yaml_path);
+  } catch (const YAML::Exception& ex) {
+    throw Error(yaml_path + ": malformed YAML: " + ex.msg);
+  }
+  NetSpec spec;
+  try {
+    spec.kind = y["net"].as<std::string>() == "mlp" ? NetKind::Mlp : NetKind::Cnn;
+    spec.image_size = y["image_size"].as<int64_t>();
+    spec.input_dim = y["input_dim"].as<int64_t>();
+    spec.hidden = y["hidden"].as<int64_t>();
+    spec.layers = y["layers"].as<int64_t>();
+    spec.ensemble_size = y["ensemble_size"].as<int64_t>();
+  } catch (const YAML::Exception& ex) {
+    throw Error(yaml_path + ": missing or bad field (" + ex.msg + ")");
+  }
+  RewardEnsemble ens(spec);
+  for (int64_t m = 0; m < spec.ensemble_size; ++m) {
+    auto path = (fs::path(dir) / ("member_" + std::to_string(m) + ".pt")).string();
+    if (!fs::exists(path)) throw Error(path + ": missing ensemble member");
+    try {
+      torch::serialize::InputArchive archive;
+      archive.load_from(path);
+      ens.modules_[m]->load(archive);
+    } catch (const c10::Error& ex) {
+      throw Error(path + ": cannot load ensemble member (corrupt or from another model shape)");
+    }
+  }
+  return ens;
+}
+
+void set_compute_threads(int threads) {
+  if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  torch::set_num_threads(threads);
+  // OpenBLAS runs its own thread pool next to OpenMP's; one thread there avoids the two pools
+  // fighting over the same cores (the libtorch gemm calls come from torch's own threads).
+  using SetThreads = void (*)(int);
+  if (auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
+    fn(1);
+}
+
+}  // namespace erlvlm::reward

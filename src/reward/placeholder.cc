@@ -1,1 +1,0 @@
-// The reward module is being written.
