@@ -14,7 +14,9 @@ namespace erlvlm::reward {
 namespace fs = std::filesystem;
 
 namespace {
-int64_t conv_out(int64_t size, int64_t kernel, int64_t stride) { return (size - kernel) / stride + 1; }
+int64_t conv_out(int64_t size, int64_t kernel, int64_t stride) {
+  return size < kernel ? 0 : (size - kernel) / stride + 1;
+}
 
 // The reference's fanin_init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in = in*k*k, bias 0.
 void fanin_init(torch::nn::Conv2d& conv) {

@@ -1,0 +1,34 @@
+#pragma once
+// Helpers shared by the reward tests: scratch folders and expecting a one-line error.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <functional>
+#include <string>
+
+#include "erlvlm/core/error.h"
+
+namespace erlvlm::testing {
+
+inline std::string scratch_dir(const std::string& name) {
+  auto dir = std::filesystem::temp_directory_path() / ("erlvlm_test_" + name);
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  return dir.string();
+}
+
+// Runs f, expects an erlvlm::Error whose message contains every `parts`; returns the message.
+inline std::string expect_error(const std::function<void()>& f, std::initializer_list<std::string> parts) {
+  std::string msg;
+  try {
+    f();
+  } catch (const Error& e) {
+    msg = e.what();
+  }
+  EXPECT_FALSE(msg.empty()) << "expected an erlvlm::Error";
+  EXPECT_EQ(msg.find('\n'), std::string::npos) << "error should be one line: " << msg;
+  for (const auto& p : parts) EXPECT_NE(msg.find(p), std::string::npos) << "'" << p << "' not in: " << msg;
+  return msg;
+}
+
+}  // namespace erlvlm::testing
