@@ -1,0 +1,3 @@
+add_executable(bench_reward bench_reward.cc)
+target_link_libraries(bench_reward PRIVATE erlvlm_reward benchmark::benchmark)
+target_precompile_headers(bench_reward PRIVATE <torch/torch.h>)

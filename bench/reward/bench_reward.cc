@@ -1,0 +1,68 @@
+// Reward-model speed: one fit step of a 3-member ensemble at batch 512 on 224x224 images, and
+// inference at batch 1 and 256. Argument: compute threads.
+// ERLVLM_DEFAULT_MALLOC=1 runs with glibc's default allocator settings, for comparison.
+#include <benchmark/benchmark.h>
+
+#include <cstdlib>
+
+#include "erlvlm/core/system.h"
+#include "erlvlm/reward/ensemble.h"
+#include "erlvlm/reward/trainer.h"
+
+using namespace erlvlm::reward;
+
+namespace {
+
+RatedSegments random_segments(int64_t n, int64_t size) {
+  torch::manual_seed(0);
+  RatedSegments s;
+  s.frames = torch::randint(0, 256, {n, 1, 3, size, size}, torch::kInt64).to(torch::kUInt8);
+  s.num_classes = 3;
+  for (int64_t i = 0; i < n; ++i) s.labels.push_back(i % 7 == 0 ? 2 : i % 3 == 0 ? 1 : 0);
+  return s;
+}
+
+void BM_FitStep(benchmark::State& state) {
+  set_compute_threads(static_cast<int>(state.range(0)));
+  const int64_t batch = 512;
+  static RatedSegments data = random_segments(batch, 224);
+  NetSpec spec;
+  RewardEnsemble ensemble(spec);
+  FitSettings settings;
+  RewardTrainer trainer(ensemble, settings);
+  std::vector<int64_t> idx(batch);
+  for (int64_t i = 0; i < batch; ++i) idx[i] = i;
+  std::vector<std::vector<int64_t>> batches(3, idx);
+  std::vector<double> weights{1.0, 1.5, 2.0};
+  trainer.step(data, batches, weights);  // warm-up: allocator, oneDNN primitives
+  for (auto _ : state) benchmark::DoNotOptimize(trainer.step(data, batches, weights));
+  state.counters["segments/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void BM_Inference(benchmark::State& state) {
+  set_compute_threads(static_cast<int>(state.range(0)));
+  const int64_t batch = state.range(1);
+  NetSpec spec;
+  RewardEnsemble ensemble(spec);
+  torch::manual_seed(1);
+  auto images = torch::randint(0, 256, {batch, 3, 224, 224}, torch::kInt64).to(torch::kUInt8);
+  ensemble.mean_rewards(images, batch);
+  for (auto _ : state) benchmark::DoNotOptimize(ensemble.mean_rewards(images, batch));
+  state.counters["images/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
+}
+
+}  // namespace
+
+BENCHMARK(BM_FitStep)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
+BENCHMARK(BM_Inference)->ArgNames({"threads", "batch"})
+    ->Args({1, 1})->Args({2, 1})->Args({1, 256})->Args({2, 256})
+    ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
+
+int main(int argc, char** argv) {
+  const char* plain = std::getenv("ERLVLM_DEFAULT_MALLOC");
+  if (!plain || std::string(plain) != "1") erlvlm::keep_freed_memory_for_reuse();
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
