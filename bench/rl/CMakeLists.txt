@@ -1,0 +1,3 @@
+add_executable(bench_rl bench_rl.cc)
+target_link_libraries(bench_rl PRIVATE erlvlm_rl erlvlm_reward benchmark::benchmark)
+target_precompile_headers(bench_rl REUSE_FROM erlvlm_rl)

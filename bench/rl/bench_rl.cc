@@ -1,0 +1,62 @@
+// SAC gradient updates per second at the paper's MetaWorld sizes (obs 39, action 4, 3 x 256,
+// batch 512), and PEBBLE's state-entropy update with 1,000 and 10,000 stored states.
+// Argument: compute threads.
+#include <benchmark/benchmark.h>
+
+#include "erlvlm/core/system.h"
+#include "erlvlm/reward/ensemble.h"
+#include "erlvlm/rl/sac.h"
+
+using namespace erlvlm::rl;
+
+namespace {
+
+void fill(ReplayBuffer& buf, int64_t n) {
+  std::mt19937_64 rng(0);
+  std::normal_distribution<float> g;
+  std::vector<float> o(39), a(4), o2(39);
+  for (int64_t i = 0; i < n; ++i) {
+    for (auto& x : o) x = g(rng);
+    for (auto& x : o2) x = g(rng);
+    for (auto& x : a) x = std::tanh(g(rng));
+    buf.add(o.data(), a.data(), g(rng), o2.data(), false, false);
+  }
+}
+
+void BM_SacUpdate(benchmark::State& state) {
+  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)));
+  ReplayBuffer buf(100000, 39, 4);
+  fill(buf, 100000);
+  SacAgent agent(39, 4, SacSettings{}, 1);
+  int64_t step = 0;
+  for (int i = 0; i < 5; ++i) agent.update(buf, ++step);
+  for (auto _ : state) agent.update(buf, ++step);
+  state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void BM_StateEntropyUpdate(benchmark::State& state) {
+  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)));
+  const int64_t stored = state.range(1);
+  ReplayBuffer buf(stored, 39, 4);
+  fill(buf, stored);
+  SacAgent agent(39, 4, SacSettings{}, 1);
+  int64_t step = 0;
+  for (int i = 0; i < 3; ++i) agent.update_state_entropy(buf, ++step);
+  for (auto _ : state) agent.update_state_entropy(buf, ++step);
+  state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+}  // namespace
+
+BENCHMARK(BM_SacUpdate)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"threads", "stored"})
+    ->Args({1, 1000})->Args({1, 10000})->Args({2, 1000})->Args({2, 10000})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+
+int main(int argc, char** argv) {
+  erlvlm::keep_freed_memory_for_reuse();
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}

@@ -1,0 +1,91 @@
+#pragma once
+// Soft actor-critic with the paper's MetaWorld settings (appendix B, table 3): 3 x 256 actor and
+// critic, batch 512, lr 3e-4, Adam (0.9, 0.999), initial temperature 0.1 (learned, target
+// entropy -|A|), discount 0.99, critic tau 0.005, target update every 2 steps. (The reference's
+// sac_metaworld.yaml says lr 1e-4; we follow the paper.) PEBBLE's unsupervised phase uses
+// update_state_entropy(), which replaces the reward by the k-NN state entropy.
+#include <torch/torch.h>
+
+#include <memory>
+#include <random>
+
+#include "erlvlm/rl/replay_buffer.h"
+#include "erlvlm/rl/state_entropy.h"
+
+namespace erlvlm::rl {
+
+struct SacSettings {
+  int64_t hidden = 256;
+  int64_t hidden_layers = 3;
+  double lr = 3e-4;            // actor, critic and temperature
+  double init_temperature = 0.1;
+  bool learnable_temperature = true;
+  double discount = 0.99;
+  double critic_tau = 0.005;
+  int64_t actor_update_frequency = 1;
+  int64_t critic_target_update_frequency = 2;
+  int64_t batch_size = 512;
+  double log_std_min = -5, log_std_max = 2;
+};
+
+// Twin Q networks evaluated as one batched MLP ([2, B, ...] through baddbmm): half the kernel
+// launches of two separate nets, the same arithmetic.
+struct TwinCriticImpl : torch::nn::Module {
+  TwinCriticImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers);
+  torch::Tensor forward(const torch::Tensor& obs, const torch::Tensor& action);  // [2, B, 1]
+  std::vector<torch::Tensor> weights, biases;
+};
+TORCH_MODULE(TwinCritic);
+
+struct ActorImpl : torch::nn::Module {
+  ActorImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers, double log_std_min,
+            double log_std_max);
+  // Mean and std of the pre-tanh Gaussian.
+  std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& obs);
+  torch::nn::Sequential trunk{nullptr};
+  double log_std_min, log_std_max;
+};
+TORCH_MODULE(Actor);
+
+struct SacStats {
+  double critic_loss = 0, actor_loss = 0, alpha = 0, entropy = 0, batch_reward = 0;
+};
+
+class SacAgent {
+ public:
+  SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& settings, uint64_t seed);
+
+  // One action in [-1, 1]^A: sampled (exploration) or the mean (evaluation).
+  void act(const float* obs, float* action, bool sample);
+
+  // One gradient step on a batch from `buffer` (critic; actor and temperature every
+  // actor_update_frequency; target every critic_target_update_frequency).
+  SacStats update(ReplayBuffer& buffer, int64_t step);
+  // PEBBLE: the same, with the reward replaced by the normalised k-NN state entropy of obs
+  // against every stored observation.
+  SacStats update_state_entropy(ReplayBuffer& buffer, int64_t step, int64_t k = 5);
+
+  // PEBBLE resets the critic (and its optimiser) after unsupervised pre-training.
+  void reset_critic();
+
+  double alpha() const;
+  const SacSettings& settings() const { return settings_; }
+  void save(torch::serialize::OutputArchive& archive) const;
+  void load(torch::serialize::InputArchive& archive);
+  std::mt19937_64& rng() { return rng_; }
+
+ private:
+  SacStats update_from(const TransitionBatch& batch, const torch::Tensor& reward, int64_t step);
+  torch::Tensor sample_actions(const torch::Tensor& obs, torch::Tensor* log_prob);
+  int64_t obs_dim_, action_dim_;
+  SacSettings settings_;
+  Actor actor_{nullptr};
+  TwinCritic critic_{nullptr}, critic_target_{nullptr};
+  torch::Tensor log_alpha_;
+  std::unique_ptr<torch::optim::Adam> actor_opt_, critic_opt_, alpha_opt_;
+  std::mt19937_64 rng_;
+  RunningStd entropy_stats_;
+  torch::Tensor obs_buffer_;
+};
+
+}  // namespace erlvlm::rl

@@ -1,0 +1,258 @@
+#include "erlvlm/rl/sac.h"
+
+#include <cmath>
+
+#include "erlvlm/core/error.h"
+
+namespace erlvlm::rl {
+namespace {
+
+// PEBBLE's weight_init: orthogonal weights, zero biases.
+void orthogonal_init(torch::Tensor weight, torch::Tensor bias) {
+  torch::NoGradGuard g;
+  torch::nn::init::orthogonal_(weight);
+  bias.zero_();
+}
+
+// log N(x; mu, std) summed over dims, minus the tanh change of variables
+// log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x)).
+torch::Tensor squashed_log_prob(const torch::Tensor& pre_tanh, const torch::Tensor& mu,
+                                const torch::Tensor& log_std) {
+  static const double log_sqrt_2pi = 0.5 * std::log(2 * M_PI);
+  auto z = (pre_tanh - mu) * torch::exp(-log_std);
+  auto gaussian = -0.5 * z.pow(2) - log_std - log_sqrt_2pi;
+  auto correction = 2.0 * (std::log(2.0) - pre_tanh - torch::softplus(-2.0 * pre_tanh));
+  return (gaussian - correction).sum(-1, true);
+}
+
+void soft_update(TwinCritic& target, const TwinCritic& source, double tau) {
+  torch::NoGradGuard g;
+  auto tp = target->parameters();
+  auto sp = source->parameters();
+  for (size_t i = 0; i < tp.size(); ++i) tp[i].mul_(1.0 - tau).add_(sp[i], tau);
+}
+
+void copy_params(TwinCritic& target, const TwinCritic& source) {
+  torch::NoGradGuard g;
+  auto tp = target->parameters();
+  auto sp = source->parameters();
+  for (size_t i = 0; i < tp.size(); ++i) tp[i].copy_(sp[i]);
+}
+
+}  // namespace
+
+TwinCriticImpl::TwinCriticImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers) {
+  int64_t in = obs_dim + action_dim;
+  std::vector<int64_t> sizes{in};
+  for (int64_t l = 0; l < layers; ++l) sizes.push_back(hidden);
+  sizes.push_back(1);
+  for (size_t l = 0; l + 1 < sizes.size(); ++l) {
+    // Weight [2, in, out]: each of the two Q nets initialised like its own nn.Linear.
+    auto w = torch::empty({2, sizes[l], sizes[l + 1]});
+    auto b = torch::empty({2, 1, sizes[l + 1]});
+    for (int q = 0; q < 2; ++q) {
+      auto wt = torch::empty({sizes[l + 1], sizes[l]});
+      auto bt = torch::empty({sizes[l + 1]});
+      orthogonal_init(wt, bt);
+      torch::NoGradGuard g;
+      w[q].copy_(wt.t());
+      b[q][0].copy_(bt);
+    }
+    weights.push_back(register_parameter("w" + std::to_string(l), w));
+    biases.push_back(register_parameter("b" + std::to_string(l), b));
+  }
+}
+
+torch::Tensor TwinCriticImpl::forward(const torch::Tensor& obs, const torch::Tensor& action) {
+  auto x = torch::cat({obs, action}, 1).unsqueeze(0).expand({2, -1, -1});
+  for (size_t l = 0; l < weights.size(); ++l) {
+    x = torch::baddbmm(biases[l], x, weights[l]);
+    if (l + 1 < weights.size()) x = torch::relu(x);
+  }
+  return x;
+}
+
+ActorImpl::ActorImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers,
+                     double lo, double hi)
+    : log_std_min(lo), log_std_max(hi) {
+  trunk = torch::nn::Sequential();
+  int64_t in = obs_dim;
+  for (int64_t l = 0; l < layers; ++l) {
+    trunk->push_back(torch::nn::Linear(in, hidden));
+    trunk->push_back(torch::nn::ReLU());
+    in = hidden;
+  }
+  trunk->push_back(torch::nn::Linear(in, 2 * action_dim));
+  register_module("trunk", trunk);
+  for (auto& m : trunk->modules(false))
+    if (auto* lin = m->as<torch::nn::Linear>()) orthogonal_init(lin->weight, lin->bias);
+}
+
+std::pair<torch::Tensor, torch::Tensor> ActorImpl::forward(const torch::Tensor& obs) {
+  auto out = trunk->forward(obs).chunk(2, -1);
+  // log std squashed into [min, max] by tanh, as in PEBBLE's DiagGaussianActor.
+  auto log_std = log_std_min + 0.5 * (log_std_max - log_std_min) * (torch::tanh(out[1]) + 1);
+  return {out[0], log_std};
+}
+
+SacAgent::SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& s, uint64_t seed)
+    : obs_dim_(obs_dim), action_dim_(action_dim), settings_(s), rng_(seed) {
+  torch::manual_seed(seed);
+  actor_ = Actor(obs_dim, action_dim, s.hidden, s.hidden_layers, s.log_std_min, s.log_std_max);
+  log_alpha_ = torch::full({1}, std::log(s.init_temperature)).requires_grad_(true);
+  auto adam = [&](std::vector<torch::Tensor> p) {
+    return std::make_unique<torch::optim::Adam>(
+        std::move(p), torch::optim::AdamOptions(s.lr).betas(std::make_tuple(0.9, 0.999)));
+  };
+  actor_opt_ = adam(actor_->parameters());
+  alpha_opt_ = adam({log_alpha_});
+  reset_critic();
+  obs_buffer_ = torch::empty({1, obs_dim});
+}
+
+void SacAgent::reset_critic() {
+  critic_ = TwinCritic(obs_dim_, action_dim_, settings_.hidden, settings_.hidden_layers);
+  critic_target_ = TwinCritic(obs_dim_, action_dim_, settings_.hidden, settings_.hidden_layers);
+  copy_params(critic_target_, critic_);
+  for (auto& p : critic_target_->parameters()) p.set_requires_grad(false);
+  critic_opt_ = std::make_unique<torch::optim::Adam>(
+      critic_->parameters(),
+      torch::optim::AdamOptions(settings_.lr).betas(std::make_tuple(0.9, 0.999)));
+}
+
+double SacAgent::alpha() const { return std::exp(log_alpha_.item<double>()); }
+
+torch::Tensor SacAgent::sample_actions(const torch::Tensor& obs, torch::Tensor* log_prob) {
+  auto [mu, log_std] = actor_->forward(obs);
+  auto pre_tanh = mu + torch::randn_like(mu) * log_std.exp();  // reparameterised
+  *log_prob = squashed_log_prob(pre_tanh, mu, log_std);
+  return torch::tanh(pre_tanh);
+}
+
+void SacAgent::act(const float* obs, float* action, bool sample) {
+  c10::InferenceMode guard;
+  std::memcpy(obs_buffer_.data_ptr<float>(), obs, sizeof(float) * obs_dim_);
+  auto [mu, log_std] = actor_->forward(obs_buffer_);
+  torch::Tensor a;
+  if (sample) {
+    // Our own stream (not torch's global generator), so runs reproduce from the seed.
+    std::normal_distribution<float> normal;
+    auto noise = torch::empty_like(mu);
+    float* n = noise.data_ptr<float>();
+    for (int64_t i = 0; i < noise.numel(); ++i) n[i] = normal(rng_);
+    a = torch::tanh(mu + noise * log_std.exp());
+  } else {
+    a = torch::tanh(mu);
+  }
+  a = a.clamp(-1.0, 1.0).contiguous();
+  std::memcpy(action, a.data_ptr<float>(), sizeof(float) * action_dim_);
+}
+
+SacStats SacAgent::update_from(const TransitionBatch& b, const torch::Tensor& reward, int64_t step) {
+  SacStats stats;
+  const auto alpha_now = log_alpha_.detach().exp();
+  // Critic: r + gamma * not_done * (min Q'(s', a') - alpha log pi(a'|s')).
+  torch::Tensor target_q;
+  {
+    torch::NoGradGuard g;
+    torch::Tensor next_log_prob;
+    auto next_action = sample_actions(b.next_obs, &next_log_prob);
+    auto tq = critic_target_->forward(b.next_obs, next_action);
+    auto target_v = torch::min(tq[0], tq[1]) - alpha_now * next_log_prob;
+    target_q = reward + b.not_done_no_max * settings_.discount * target_v;
+  }
+  auto q = critic_->forward(b.obs, b.action);
+  auto critic_loss = (q - target_q.unsqueeze(0)).pow(2).mean({1, 2}).sum();
+  critic_opt_->zero_grad();
+  critic_loss.backward();
+  critic_opt_->step();
+  stats.critic_loss = critic_loss.item<double>();
+
+  if (step % settings_.actor_update_frequency == 0) {
+    // The actor's gradient flows through Q's inputs only: no weight gradients for the critic.
+    for (auto& p : critic_->parameters()) p.set_requires_grad(false);
+    torch::Tensor log_prob;
+    auto action = sample_actions(b.obs, &log_prob);
+    auto qpi = critic_->forward(b.obs, action);
+    auto actor_loss = (alpha_now * log_prob - torch::min(qpi[0], qpi[1])).mean();
+    actor_opt_->zero_grad();
+    actor_loss.backward();
+    actor_opt_->step();
+    for (auto& p : critic_->parameters()) p.set_requires_grad(true);
+    stats.actor_loss = actor_loss.item<double>();
+    auto lp = log_prob.detach();
+    stats.entropy = -lp.mean().item<double>();
+    if (settings_.learnable_temperature) {
+      const double target_entropy = -static_cast<double>(action_dim_);
+      auto alpha_loss = (log_alpha_.exp() * (-lp - target_entropy)).mean();
+      alpha_opt_->zero_grad();
+      alpha_loss.backward();
+      alpha_opt_->step();
+    }
+  }
+  if (step % settings_.critic_target_update_frequency == 0)
+    soft_update(critic_target_, critic_, settings_.critic_tau);
+  stats.alpha = alpha();
+  stats.batch_reward = reward.mean().item<double>();
+  return stats;
+}
+
+SacStats SacAgent::update(ReplayBuffer& buffer, int64_t step) {
+  const auto& b = buffer.sample(settings_.batch_size, rng_);
+  return update_from(b, b.reward, step);
+}
+
+SacStats SacAgent::update_state_entropy(ReplayBuffer& buffer, int64_t step, int64_t k) {
+  const auto& b = buffer.sample(settings_.batch_size, rng_);
+  auto entropy = knn_distance(b.obs, buffer.observations(), k).unsqueeze(1);
+  entropy_stats_.update(entropy);
+  return update_from(b, entropy / entropy_stats_.std(), step);
+}
+
+void SacAgent::save(torch::serialize::OutputArchive& a) const {
+  torch::serialize::OutputArchive actor, critic, target;
+  actor_->save(actor);
+  critic_->save(critic);
+  critic_target_->save(target);
+  a.write("actor", actor);
+  a.write("critic", critic);
+  a.write("critic_target", target);
+  a.write("log_alpha", log_alpha_.detach());
+  torch::serialize::OutputArchive ao, co, lo;
+  actor_opt_->save(ao);
+  critic_opt_->save(co);
+  alpha_opt_->save(lo);
+  a.write("actor_opt", ao);
+  a.write("critic_opt", co);
+  a.write("alpha_opt", lo);
+  a.write("entropy_stats", torch::tensor({entropy_stats_.mean, entropy_stats_.var, entropy_stats_.count},
+                                         torch::kFloat64));
+}
+
+void SacAgent::load(torch::serialize::InputArchive& a) {
+  torch::serialize::InputArchive actor, critic, target, ao, co, lo;
+  a.read("actor", actor);
+  a.read("critic", critic);
+  a.read("critic_target", target);
+  actor_->load(actor);
+  critic_->load(critic);
+  critic_target_->load(target);
+  torch::Tensor la, es;
+  a.read("log_alpha", la);
+  {
+    torch::NoGradGuard g;
+    log_alpha_.copy_(la);
+  }
+  a.read("actor_opt", ao);
+  a.read("critic_opt", co);
+  a.read("alpha_opt", lo);
+  actor_opt_->load(ao);
+  critic_opt_->load(co);
+  alpha_opt_->load(lo);
+  a.read("entropy_stats", es);
+  entropy_stats_.mean = es[0].item<double>();
+  entropy_stats_.var = es[1].item<double>();
+  entropy_stats_.count = es[2].item<double>();
+}
+
+}  // namespace erlvlm::rl
