@@ -36,19 +36,25 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
   conv3 = register_module("conv3", torch::nn::Conv2d(Conv2dOptions(32, 64, 3).stride(2)));
   conv4 = register_module("conv4", torch::nn::Conv2d(Conv2dOptions(64, 128, 3).stride(2)));
   for (auto* c : {&conv1, &conv2, &conv3, &conv4}) fanin_init(*c);
+  // Layout: oneDNN runs the 3-channel first layer fastest on NCHW input, the others fastest in
+  // channels-last, which also skips its reorders to and from its blocked format (about 15% of
+  // a fit step measured here). The values, and so saved models, are layout-independent.
+  torch::NoGradGuard no_grad;
+  for (auto* c : {&conv2, &conv3, &conv4})
+    (*c)->weight.set_data((*c)->weight.contiguous(torch::MemoryFormat::ChannelsLast));
   int64_t s = conv_out(conv_out(conv_out(conv_out(image_size, 5, 3), 3, 2), 3, 2), 3, 2);
   if (s < 1) throw Error("image_size " + std::to_string(image_size) + " is too small for the reward CNN");
   head = register_module("head", torch::nn::Linear(128 * s * s, 1));
-  torch::NoGradGuard g;
   head->weight.uniform_(-1e-3, 1e-3);  // the reference's init_w: start near reward 0
   head->bias.uniform_(-1e-3, 1e-3);
 }
 
 torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
-  auto h = torch::relu(conv1(x));
-  h = torch::relu(conv2(h));
-  h = torch::relu(conv3(h));
-  h = torch::relu(conv4(h));
+  // In-place ReLU: a convolution's backward needs its input, not its output.
+  auto h = conv1(x).relu_().contiguous(torch::MemoryFormat::ChannelsLast);
+  h = conv2(h).relu_();
+  h = conv3(h).relu_();
+  h = conv4(h).relu_();
   return torch::tanh(head(h.flatten(1))).squeeze(1);
 }
 
