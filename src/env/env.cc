@@ -1,0 +1,78 @@
+#include "erlvlm/env/env.h"
+
+#include "erlvlm/core/error.h"
+#include "metaworld/sawyer_env.h"
+
+namespace erlvlm::env {
+namespace {
+
+using metaworld::SawyerTask;
+
+struct TaskEntry {
+  const char* name;
+  std::unique_ptr<SawyerTask> (*make)();
+};
+
+const TaskEntry kTasks[] = {
+    {"sweep-into", metaworld::make_sweep_into_task},
+    {"drawer-open", metaworld::make_drawer_open_task},
+    {"soccer", metaworld::make_soccer_task},
+};
+
+std::string joined_task_names() {
+  std::string s;
+  for (const TaskEntry& t : kTasks) s += (s.empty() ? "" : ", ") + std::string(t.name);
+  return s;
+}
+
+}  // namespace
+
+std::vector<std::string> task_names() {
+  std::vector<std::string> names;
+  for (const TaskEntry& t : kTasks) names.push_back(t.name);
+  return names;
+}
+
+std::string canonical_task_name(const std::string& name) {
+  const std::string suffix = "-v2";
+  std::string base = name;
+  if (base.size() > suffix.size() && base.compare(base.size() - suffix.size(), suffix.size(), suffix) == 0)
+    base.resize(base.size() - suffix.size());
+  for (const TaskEntry& t : kTasks)
+    if (base == t.name) return base;
+  throw Error("unknown task '" + name + "' (known: " + joined_task_names() + ")");
+}
+
+ConfigSchema env_config_schema() {
+  ConfigSchema schema;
+  schema.add_string("task", "sweep-into", "MetaWorld task: sweep-into, drawer-open or soccer (a -v2 suffix is accepted)")
+      .add_string("init", "fixed", "start state: fixed (ERL-VLM's, as in the paper) or random (MetaWorld's ranges, seeded)",
+                  {"fixed", "random"})
+      .add_string("assets", "builtin", "scene source: builtin (the project's own MJCF) or metaworld:DIR (MetaWorld's asset folder)")
+      .add_int("image_size", 224, "rendered image width and height in pixels")
+      .add_string("render_quality", "fast", "fast (no shadows or multisampling) or full (as the scene XML says)",
+                  {"fast", "full"})
+      .add_int("max_episode_steps", 500, "steps per episode (truncation)")
+      .add_string("camera", "", "camera name; empty: the task's ERL-VLM camera (<task>-v2)");
+  return schema;
+}
+
+std::unique_ptr<Env> make_env(const Config& config) {
+  const std::string task = canonical_task_name(config.get_string("task"));
+  metaworld::SawyerOptions options;
+  options.start = config.get_string("init") == "random" ? metaworld::StartMode::Random : metaworld::StartMode::Fixed;
+  options.assets = config.get_string("assets");
+  const int64_t size = config.get_int("image_size");
+  if (size < 1 || size > 4096) throw Error("image_size must be in 1..4096, got " + std::to_string(size));
+  options.image_size = static_cast<int>(size);
+  options.render_quality = config.get_string("render_quality") == "full" ? RenderQuality::Full : RenderQuality::Fast;
+  const int64_t steps = config.get_int("max_episode_steps");
+  if (steps < 1 || steps > 1000000) throw Error("max_episode_steps must be in 1..1000000, got " + std::to_string(steps));
+  options.max_episode_steps = static_cast<int>(steps);
+  options.camera = config.get_string("camera");
+  for (const TaskEntry& t : kTasks)
+    if (task == t.name) return std::make_unique<metaworld::SawyerEnv>(t.make(), options);
+  throw Error("unknown task '" + task + "'");
+}
+
+}  // namespace erlvlm::env
