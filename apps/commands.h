@@ -6,5 +6,6 @@
 namespace erlvlm::cli {
 
 void register_reward_commands(CLI::App& app);  // cmd_reward.cc: reward fit / reward predict
+void register_env_commands(CLI::App& app);     // cmd_env.cc: env list / rollout / render
 
 }  // namespace erlvlm::cli

@@ -12,6 +12,7 @@ add_library(erlvlm_env STATIC
   metaworld/scene_loader.cc
   metaworld/soccer.cc
   metaworld/sweep_into.cc
+  rollout.cc
   render/renderer.cc)
 target_include_directories(erlvlm_env PUBLIC ${CMAKE_SOURCE_DIR}/include ${MUJOCO_INCLUDE_DIR}
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -197,12 +197,20 @@ Image SawyerEnv::render() {
     renderer_ = std::make_unique<Renderer>(sim_.m, options_.image_size, options_.image_size,
                                            options_.render_quality, options_.camera);
   // Draw the current qpos (not the one-substep-stale kinematics the observation reads), so
-  // that set_state() + render() reproduces the frame exactly. Dynamics are not affected:
-  // every mj_step recomputes these quantities.
-  mj_kinematics(sim_.m, sim_.d);
-  mj_comPos(sim_.m, sim_.d);
-  mj_camlight(sim_.m, sim_.d);
-  return renderer_->render(sim_.m, sim_.d);
+  // that set_state() + render() reproduces the frame exactly. mj_kinematics re-normalises
+  // quaternions in qpos and mocap_quat in place, which would change the next step in the
+  // last bits; they are restored so that rendering never alters a trajectory.
+  const mjModel* m = sim_.m;
+  mjData* d = sim_.d;
+  render_scratch_.assign(d->qpos, d->qpos + m->nq);
+  render_scratch_.insert(render_scratch_.end(), d->mocap_quat, d->mocap_quat + 4 * m->nmocap);
+  mj_kinematics(m, d);
+  mj_comPos(m, d);
+  mj_camlight(m, d);
+  Image image = renderer_->render(m, d);
+  std::memcpy(d->qpos, render_scratch_.data(), m->nq * sizeof(double));
+  std::memcpy(d->mocap_quat, render_scratch_.data() + m->nq, 4 * m->nmocap * sizeof(double));
+  return image;
 }
 
 // Layout: path length, time, qpos, qvel, act, ctrl, mocap_pos, mocap_quat, qacc_warmstart,
@@ -254,11 +262,15 @@ void SawyerEnv::set_state(const std::vector<double>& s) {
   take(d->ctrl, m->nu);
   take(d->mocap_pos, 3 * m->nmocap);
   take(d->mocap_quat, 4 * m->nmocap);
-  take(d->qacc_warmstart, m->nv);
+  const double* warmstart = p;
+  p += m->nv;
   take(previous_frame_, 18);
   for (Vec3* v : {&sim_.init_tcp, &sim_.obj_init, &sim_.target}) take(v->data(), 3);
   task_->apply_model_edits(sim_);
   mj_forward(m, d);
+  // After mj_forward, which may overwrite it: the solver's warm start makes the
+  // continuation bit-identical to the original run.
+  std::memcpy(d->qacc_warmstart, warmstart, m->nv * sizeof(double));
   needs_reset_ = false;
 }
 

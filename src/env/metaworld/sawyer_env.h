@@ -64,6 +64,7 @@ class SawyerEnv : public Env {
   bool needs_reset_ = true;
   double previous_frame_[18] = {};  // obs[0:18] of the previous step (frame stacking)
   std::vector<double> reset_observation_;
+  std::vector<double> render_scratch_;  // qpos and mocap_quat kept across render()
   StepResult result_;
 };
 

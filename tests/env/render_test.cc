@@ -1,0 +1,114 @@
+// Rendering: non-blank frames that follow the object, configurable size, orientation, and
+// set_state + render reproducing a frame.
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+#include "env_test_util.h"
+#include "render/renderer.h"
+
+namespace erlvlm::env::testing {
+namespace {
+
+#define ERLVLM_SKIP_WITHOUT_RENDERING()                                   \
+  do {                                                                    \
+    std::string why;                                                      \
+    if (!rendering_available(&why)) GTEST_SKIP() << "no EGL: " << why;    \
+  } while (0)
+
+double pixel_stddev(const Image& image) {
+  double sum = 0, sum_sq = 0;
+  for (uint8_t v : image.pixels) sum += v, sum_sq += double(v) * v;
+  const double n = image.pixels.size();
+  return std::sqrt(std::max(0.0, sum_sq / n - (sum / n) * (sum / n)));
+}
+
+int changed_pixels(const Image& a, const Image& b) {
+  int changed = 0;
+  for (size_t i = 0; i < a.pixels.size(); i += 3)
+    changed += std::abs(a.pixels[i] - b.pixels[i]) + std::abs(a.pixels[i + 1] - b.pixels[i + 1]) +
+                   std::abs(a.pixels[i + 2] - b.pixels[i + 2]) > 30;
+  return changed;
+}
+
+class RenderTest : public ::testing::TestWithParam<EnvCase> {};
+
+TEST_P(RenderTest, FramesAreNonBlankAndFollowTheObject) {
+  ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto env = make_test_env(GetParam());
+  std::vector<double> obs = env->reset(0);
+  const Image start = env->render();
+  ASSERT_EQ(start.width, 224);
+  ASSERT_EQ(start.height, 224);
+  EXPECT_GT(pixel_stddev(start), 10.0) << "a blank or flat image";
+  for (int i = 0; i < 120; ++i) obs = env->step(env->expert_action(obs)).observation;
+  const Image later = env->render();
+  EXPECT_GT(changed_pixels(start, later), 100) << "moving the object should change the frame";
+  EXPECT_EQ(changed_pixels(later, env->render()), 0) << "rendering twice gives the same frame";
+}
+
+TEST_P(RenderTest, SetStateReproducesTheFrame) {
+  ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto env = make_test_env(GetParam(), {"image_size=96"});
+  std::vector<double> obs = env->reset(0);
+  for (int i = 0; i < 30; ++i) obs = env->step(env->expert_action(obs)).observation;
+  const std::vector<double> state = env->state();
+  const Image frame = env->render();
+  for (int i = 0; i < 30; ++i) obs = env->step(env->expert_action(obs)).observation;
+  env->set_state(state);
+  const Image again = env->render();
+  EXPECT_EQ(again.width, 96);
+  EXPECT_EQ(frame.pixels, again.pixels);
+}
+
+TEST_P(RenderTest, RenderingDoesNotChangeTheTrajectory) {
+  ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto rendered = make_test_env(GetParam(), {"image_size=32"});
+  auto plain = make_test_env(GetParam());
+  std::vector<double> a = rendered->reset(0), b = plain->reset(0);
+  for (int i = 0; i < 40; ++i) {
+    rendered->render();
+    a = rendered->step(rendered->expert_action(a)).observation;
+    b = plain->step(plain->expert_action(b)).observation;
+    ASSERT_EQ(a, b) << "step " << i;
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Tasks, RenderTest, ::testing::ValuesIn(all_cases()), case_name);
+
+// ERL-VLM's drawer-open view is upright: the drawer (green) in the middle, the table top
+// (brown) around and below it. Upside down, the table would fill the top of the image.
+TEST(RenderOrientation, DrawerOpenIsUpright) {
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto env = make_test_env({"drawer-open", "builtin"});
+  env->reset(0);
+  const Image image = env->render();
+  auto mean_row = [&image](auto is_colour) {
+    double sum = 0;
+    int count = 0;
+    for (int y = 0; y < image.height; ++y)
+      for (int x = 0; x < image.width; ++x)
+        if (is_colour(image.at(x, y))) sum += y, ++count;
+    return count > 50 ? sum / count : -1.0;
+  };
+  const double green = mean_row([](const uint8_t* p) { return p[1] > p[0] + 40 && p[1] > p[2] + 40; });
+  const double brown = mean_row([](const uint8_t* p) { return p[0] > p[1] + 20 && p[1] > p[2] + 10; });
+  ASSERT_GT(green, 0) << "no drawer in view";
+  ASSERT_GT(brown, 0) << "no table in view";
+  EXPECT_GT(brown, green);
+}
+
+TEST(RenderQuality, FullQualityDiffersFromFast) {
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto fast = make_test_env({"soccer", "builtin"});
+  auto full = make_test_env({"soccer", "builtin"}, {"render_quality=full"});
+  fast->reset(0);
+  full->reset(0);
+  EXPECT_GT(changed_pixels(fast->render(), full->render()), 0) << "shadows should show";
+}
+
+}  // namespace
+}  // namespace erlvlm::env::testing
