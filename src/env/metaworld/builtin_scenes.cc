@@ -18,7 +18,7 @@ const char* kHeader = R"(<mujoco model="erlvlm-sawyer">
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.5 0.495 0.48" rgb2="0.5 0.495 0.48" width="32" height="32"/>
     <texture name="floor_tex" type="2d" builtin="checker" rgb1="0.35 0.35 0.37" rgb2="0.3 0.3 0.32" width="256" height="256"/>
-    <texture name="wood_tex" type="cube" builtin="flat" rgb1="0.62 0.45 0.30" rgb2="0.55 0.40 0.27" mark="random" random="0.05" markrgb="0.5 0.36 0.24" width="128" height="128"/>
+    <texture name="wood_tex" type="cube" builtin="flat" rgb1="0.5 0.36 0.25" rgb2="0.45 0.32 0.22" mark="random" random="0.04" markrgb="0.4 0.28 0.19" width="128" height="128"/>
     <material name="floor" texture="floor_tex" texrepeat="12 12" shininess="0.3" specular="0.5" reflectance="0.2"/>
     <material name="wood" texture="wood_tex" shininess="0.3" specular="0.5"/>
     <material name="metal" rgba="0.6 0.62 0.65 1" shininess="1" specular="0.5" reflectance="0.3"/>
@@ -196,7 +196,8 @@ const char* kCube = R"(
     <site name="goal" pos="0 0.84 0.02" size="0.03" rgba="1 1 1 0"/>
 )";
 
-// The ball carries a checker texture so that its rolling shows in images.
+// The ball carries a checker texture so that its rolling shows in images. The goal is its
+// four collision panels: translucent blue net at the sides and back, a white top.
 const char* kBallAndGoal = R"(
     <body name="soccer_ball" pos="0 0.6 0.03">
       <joint type="free" limited="false" damping="0" armature="0"/>
@@ -207,8 +208,8 @@ const char* kBallAndGoal = R"(
     </body>
     <body name="goal_whole" pos="0 0.9 0" childclass="part">
       <body name="soccer_goal">
-        <geom rgba="0.85 0.85 0.85 1" size="0.0062 0.062 0.096" pos="0.0965 -0.0116 0.0758" quat="0.992374 0.123264 0 0"/>
-        <geom rgba="0.85 0.85 0.85 1" size="0.0062 0.062 0.096" pos="-0.0965 -0.0116 0.0758" quat="0.992374 0.123264 0 0"/>
+        <geom rgba="0 0.4 0.6 0.6" size="0.0062 0.062 0.096" pos="0.0965 -0.0116 0.0758" quat="0.992374 0.123264 0 0"/>
+        <geom rgba="0 0.4 0.6 0.6" size="0.0062 0.062 0.096" pos="-0.0965 -0.0116 0.0758" quat="0.992374 0.123264 0 0"/>
         <geom rgba="0 0.4 0.6 1" size="0.0072 0.088 0.103" pos="0 0.0312 0.0825" quat="0.420737 0.568314 0.420737 0.568314"/>
         <geom rgba="0.85 0.85 0.85 1" size="0.0057 0.0386 0.0905" pos="0.0002 -0.025 0.159" quat="0 0.707107 0 0.707107"/>
       </body>
