@@ -171,19 +171,24 @@ TEST(MetaworldReference, ResetStatesAndFirstRewards) {
   if (!have_metaworld_assets()) GTEST_SKIP() << "MetaWorld assets not found";
   struct Expected {
     const char* task;
-    double hand[3], object[3], first_reward;
+    double hand[3], object[3], init_tcp[3], first_reward;
   };
   const Expected expected[] = {
-      {"drawer-open", {0.0006, 0.7451, 0.1452}, {0, 0.7301, 0.0900}, 0.717},
-      {"sweep-into", {-0.0121, 0.5362, 0.0948}, {0, 0.65, 0.0700}, 0.3135},
-      {"soccer", {0.0066, 0.5629, 0.0463}, {0, 0.65, 0.030}, 0.149},
+      {"drawer-open", {0.0006, 0.7451, 0.1452}, {0, 0.7301, 0.0900}, {-0.00002, 0.74531, 0.10025}, 0.717},
+      {"sweep-into", {-0.0121, 0.5362, 0.0948}, {0, 0.65, 0.0700}, {-0.01237, 0.53668, 0.04992}, 0.3135},
+      {"soccer", {0.0066, 0.5629, 0.0463}, {0, 0.65, 0.030}, {0.0064, 0.5632, 0.0013}, 0.149},
   };
+  const double left_pad[3] = {1.13550, 0.15214, 0.27071}, right_pad[3] = {1.13550, 0.16846, 0.36328};
   for (const Expected& e : expected) {
     auto env = make_test_env({e.task, "metaworld"});
     const std::vector<double> obs = env->reset(0);
+    const metaworld::SawyerSim& sim = dynamic_cast<SawyerEnv&>(*env).sim();
     for (int i = 0; i < 3; ++i) {
       EXPECT_NEAR(obs[i], e.hand[i], 1e-3) << e.task << " hand " << i;
       EXPECT_NEAR(obs[4 + i], e.object[i], 1e-3) << e.task << " object " << i;
+      EXPECT_NEAR(sim.init_tcp[i], e.init_tcp[i], 1e-4) << e.task << " init_tcp " << i;
+      EXPECT_NEAR(sim.init_left_pad[i], left_pad[i], 1e-4);
+      EXPECT_NEAR(sim.init_right_pad[i], right_pad[i], 1e-4);
     }
     EXPECT_NEAR(env->step({0, 0, 0, 0}).reward, e.first_reward, 5e-3) << e.task;
   }
