@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <filesystem>
+#include <ostream>
 #include <string>
 #include <vector>
 
@@ -20,6 +21,8 @@ struct EnvCase {
   std::string task;
   std::string assets;  // "builtin" or "metaworld"
 };
+
+inline void PrintTo(const EnvCase& c, std::ostream* os) { *os << c.task << " (" << c.assets << ")"; }
 
 inline std::string case_name(const ::testing::TestParamInfo<EnvCase>& info) {
   std::string name = info.param.task + "_" + info.param.assets;

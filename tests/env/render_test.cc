@@ -101,6 +101,17 @@ TEST(RenderOrientation, DrawerOpenIsUpright) {
   EXPECT_GT(brown, green);
 }
 
+TEST(RenderCamera, AnotherCameraAndSizeCanBeChosen) {
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto task_camera = make_test_env({"sweep-into", "builtin"}, {"image_size=64"});
+  auto top = make_test_env({"sweep-into", "builtin"}, {"image_size=64", "camera=topview"});
+  task_camera->reset(0);
+  top->reset(0);
+  const Image a = task_camera->render(), b = top->render();
+  EXPECT_EQ(b.width, 64);
+  EXPECT_GT(changed_pixels(a, b), 100);
+}
+
 TEST(RenderQuality, FullQualityDiffersFromFast) {
   ERLVLM_SKIP_WITHOUT_RENDERING();
   auto fast = make_test_env({"soccer", "builtin"});
