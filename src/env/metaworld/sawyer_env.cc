@@ -36,9 +36,12 @@ Vec3 SawyerSim::tcp() const {
   return {(r[0] + l[0]) / 2, (r[1] + l[1]) / 2, (r[2] + l[2]) / 2};
 }
 
-void SawyerSim::place_free_object(const Vec3& p) const {
-  for (int i = 0; i < 3; ++i) d->qpos[9 + i] = p[i];
-  for (int i = 0; i < 6; ++i) d->qvel[9 + i] = 0;
+void SawyerSim::place_free_object(int body, const Vec3& p) const {
+  const int joint = m->body_jntadr[body];
+  if (joint < 0 || m->jnt_type[joint] != mjJNT_FREE)
+    throw Error(std::string("body '") + mj_id2name(m, mjOBJ_BODY, body) + "' has no free joint");
+  for (int i = 0; i < 3; ++i) d->qpos[m->jnt_qposadr[joint] + i] = p[i];
+  for (int i = 0; i < 6; ++i) d->qvel[m->jnt_dofadr[joint] + i] = 0;
   mj_forward(m, d);
 }
 

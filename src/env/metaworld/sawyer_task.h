@@ -33,8 +33,9 @@ struct SawyerSim {
   Vec3 body_pos(int body) const { return {d->xpos[3 * body], d->xpos[3 * body + 1], d->xpos[3 * body + 2]}; }
   // Midpoint of the two fingertip sites.
   Vec3 tcp() const;
-  // Places the task's free object (qpos 9..11) at p with zero object velocity, then mj_forward.
-  void place_free_object(const Vec3& p) const;
+  // Moves the free joint of `body` to position p (keeping its orientation) with zero
+  // velocity, then mj_forward.
+  void place_free_object(int body, const Vec3& p) const;
 };
 
 // What distinguishes the tasks as data: names, scenes and start states.

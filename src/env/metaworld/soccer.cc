@@ -26,7 +26,7 @@ class SoccerTask : public SawyerTask {
     sim.target = {v[3], v[4], v[5]};
     sim.obj_init = {v[0], v[1], 0.03};  // MetaWorld keeps the initial ball height
     apply_model_edits(sim);
-    sim.place_free_object(sim.obj_init);
+    sim.place_free_object(ball_body_, sim.obj_init);
   }
 
   void apply_model_edits(SawyerSim& sim) const override {

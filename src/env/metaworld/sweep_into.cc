@@ -31,7 +31,7 @@ class SweepIntoTask : public SawyerTask {
     std::vector<double> v = draw();
     while (std::hypot(v[0] - sim.target[0], v[1] - sim.target[1]) < 0.15) v = draw();
     sim.obj_init = {v[0], v[1], settled_z};
-    sim.place_free_object(sim.obj_init);
+    sim.place_free_object(obj_body_, sim.obj_init);
   }
 
   void apply_model_edits(SawyerSim&) const override {}
