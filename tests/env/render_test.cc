@@ -51,8 +51,8 @@ TEST_P(RenderTest, FramesAreNonBlankAndFollowTheObject) {
 TEST_P(RenderTest, SetStateReproducesTheFrame) {
   ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());
   ERLVLM_SKIP_WITHOUT_RENDERING();
-  auto env = make_test_env(GetParam(), {"image_size=96"});
-  std::vector<double> obs = env->reset(0);
+  auto env = make_test_env(GetParam(), {"image_size=96", "init=random"});
+  std::vector<double> obs = env->reset(3);
   for (int i = 0; i < 30; ++i) obs = env->step(env->expert_action(obs)).observation;
   const std::vector<double> state = env->state();
   const Image frame = env->render();
@@ -61,6 +61,13 @@ TEST_P(RenderTest, SetStateReproducesTheFrame) {
   const Image again = env->render();
   EXPECT_EQ(again.width, 96);
   EXPECT_EQ(frame.pixels, again.pixels);
+
+  // As the trainer does it: another env of the same config re-renders a stored state, whose
+  // drawer or goal position (random starts move them) differs from its own episode's.
+  auto other = make_test_env(GetParam(), {"image_size=96", "init=random"});
+  other->reset(8);
+  other->set_state(state);
+  EXPECT_EQ(frame.pixels, other->render().pixels);
 }
 
 TEST_P(RenderTest, RenderingDoesNotChangeTheTrajectory) {
