@@ -59,7 +59,8 @@ void BM_EnvStep(benchmark::State& state) {
   state.SetItemsProcessed(state.iterations());
 }
 
-// What step() cannot avoid: move the mocap target, set the gripper, 5 x mj_step.
+// What step() cannot avoid: move the mocap target, set the gripper, 5 x mj_step. It follows
+// the same trajectory as BM_EnvStep (bit for bit), so both meet the same contacts.
 void BM_BarePhysics(benchmark::State& state) {
   auto env = bench_env(state);
   if (!env) return;
@@ -72,6 +73,8 @@ void BM_BarePhysics(benchmark::State& state) {
     for (int i = 0; i < 3; ++i)
       sim.d->mocap_pos[i] = std::clamp(sim.d->mocap_pos[i] + 0.01 * a[i], i == 1 ? 0.4 : i == 2 ? 0.05 : -0.5,
                                        i == 1 ? 1.0 : 0.5);
+    const double hand_quat[4] = {1, 0, 1, 0};
+    std::copy(hand_quat, hand_quat + 4, sim.d->mocap_quat);
     sim.d->ctrl[0] = a[3];
     sim.d->ctrl[1] = -a[3];
     for (int k = 0; k < metaworld::SawyerEnv::kFrameSkip; ++k) mj_step(sim.m, sim.d);
