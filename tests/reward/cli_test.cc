@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <fstream>
 #include <sstream>
+#include <unistd.h>
 
 #include "erlvlm/reward/example_dataset.h"
 #include "test_util.h"
@@ -21,8 +22,11 @@ struct Result {
 };
 
 Result run(const std::string& args) {
+  // CTest runs tests in parallel processes: each needs its own capture files.
   auto dir = fs::temp_directory_path();
-  std::string out = (dir / "erlvlm_cli_out").string(), err = (dir / "erlvlm_cli_err").string();
+  std::string tag = std::to_string(::getpid());
+  std::string out = (dir / ("erlvlm_cli_out_" + tag)).string();
+  std::string err = (dir / ("erlvlm_cli_err_" + tag)).string();
   std::string cmd = std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm " + args + " >" + out + " 2>" + err;
   int status = std::system(cmd.c_str());
   auto slurp = [](const std::string& p) {
