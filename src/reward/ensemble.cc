@@ -112,7 +112,8 @@ torch::Tensor RewardEnsemble::to_input(const torch::Tensor& frames) {
 torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
   if (frames.scalar_type() == torch::kUInt8) {
     // Autograd may keep the input alive: give it its own tensor, not the shared buffer.
-    return members_[member].forward(frames.to(torch::kFloat32).mul_(1.0 / 255.0));
+    // uint8 * scalar promotes to float in one pass (to() then mul_() would be two).
+    return members_[member].forward(frames * (1.0 / 255.0));
   }
   return members_[member].forward(frames.to(torch::kFloat32));
 }
