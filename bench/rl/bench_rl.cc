@@ -24,7 +24,7 @@ void fill(ReplayBuffer& buf, int64_t n) {
 }
 
 void BM_SacUpdate(benchmark::State& state) {
-  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)));
+  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
   ReplayBuffer buf(100000, 39, 4);
   fill(buf, 100000);
   SacAgent agent(39, 4, SacSettings{}, 1);
@@ -35,7 +35,7 @@ void BM_SacUpdate(benchmark::State& state) {
 }
 
 void BM_StateEntropyUpdate(benchmark::State& state) {
-  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)));
+  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(2)));
   const int64_t stored = state.range(1);
   ReplayBuffer buf(stored, 39, 4);
   fill(buf, stored);
@@ -48,9 +48,11 @@ void BM_StateEntropyUpdate(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_SacUpdate)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"threads", "stored"})
-    ->Args({1, 1000})->Args({1, 10000})->Args({2, 1000})->Args({2, 10000})
+// Arguments: torch (OpenMP) threads, [stored states,] OpenBLAS threads.
+BENCHMARK(BM_SacUpdate)->ArgNames({"omp", "blas"})->Args({1, 1})->Args({2, 1})->Args({1, 2})->Args({2, 2})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
+    ->Args({1, 1000, 1})->Args({1, 10000, 1})->Args({1, 1000, 2})->Args({1, 10000, 2})->Args({2, 10000, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
 
 int main(int argc, char** argv) {

@@ -193,14 +193,15 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
   return ens;
 }
 
-void set_compute_threads(int threads) {
-  if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+void set_compute_threads(int threads, int blas_threads) {
+  const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  if (threads <= 0) threads = cores;
+  if (blas_threads == 0) blas_threads = cores;
+  if (blas_threads < 0) blas_threads = 1;
   torch::set_num_threads(threads);
-  // OpenBLAS runs its own thread pool next to OpenMP's; one thread there avoids the two pools
-  // fighting over the same cores (the libtorch gemm calls come from torch's own threads).
   using SetThreads = void (*)(int);
   if (auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
-    fn(1);
+    fn(blas_threads);
 }
 
 }  // namespace erlvlm::reward

@@ -63,7 +63,10 @@ class RewardEnsemble {
   torch::Tensor input_buffer_;  // reused float buffer for uint8 -> float conversion
 };
 
-// Sets libtorch's intra-op threads (and OpenBLAS's, to avoid oversubscription). 0 = all cores.
-void set_compute_threads(int threads);
+// Sets libtorch's intra-op (OpenMP) threads and OpenBLAS's own pool; 0 = all cores.
+// Convolutions (oneDNN) run on the OpenMP threads; matrix products of MLPs on OpenBLAS's.
+// Giving both pools every core oversubscribes them (each spins while the other works), so a
+// phase picks one: blas_threads < 0 means 1 (the default, for the CNN reward model).
+void set_compute_threads(int threads, int blas_threads = -1);
 
 }  // namespace erlvlm::reward
