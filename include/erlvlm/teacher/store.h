@@ -1,0 +1,62 @@
+#pragma once
+// The persistent, content-addressed answer store. The key of a query is a SHA-256 over the
+// teacher kind, the models, the generation settings, the rendered prompt texts and the bytes of
+// every image sent, so a repeated query is answered from disk with no request, and a change to
+// any of those asks again.
+//
+// Layout of a store folder:
+//   entries/<k0k1>/<key>.json   one successful answer: rating, label, the raw text of each stage,
+//                               latency, tokens, time, the segment's frames (by image hash),
+//                               actions, task and scale.
+//   images/<sha256>.png         the segment frames, content-addressed (shared between entries)
+//   failures.jsonl              one line per failed query (kind, error, stage texts, time): an
+//                               audit log, never served as an answer, so the query is asked again.
+// API keys are never written to the store.
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "erlvlm/core/image.h"
+
+namespace erlvlm::teacher {
+
+std::string sha256_hex(const void* data, size_t size);
+inline std::string sha256_hex(const std::string& s) { return sha256_hex(s.data(), s.size()); }
+
+class AnswerStore {
+ public:
+  explicit AnswerStore(std::string dir);  // creates the folder
+  const std::string& dir() const { return dir_; }
+
+  std::optional<nlohmann::json> get(const std::string& key) const;
+  // Writes the entry atomically (and the frames' PNGs, once each).
+  void put(const std::string& key, nlohmann::json entry,
+           const std::vector<std::vector<uint8_t>>& frame_pngs);
+  void record_failure(const nlohmann::json& failure);
+  std::vector<std::string> keys() const;
+
+ private:
+  std::string entry_path(const std::string& key) const;
+  std::string dir_;
+  mutable std::mutex mutex_;
+};
+
+struct ExportOptions {
+  std::string task;  // only entries for this task description ("" = all; they must agree)
+  bool overwrite = false;
+};
+struct ExportSummary {
+  int entries = 0;   // store entries read
+  int ratings = 0;   // lines written (a multi-frame entry gives one line per transition)
+  int skipped = 0;   // entries of another task
+};
+// Writes the foundation's rating-dataset folder: out/ratings.jsonl, out/images/*.png and
+// out/dataset.yaml (num_ratings, rating_labels, task_description). A multi-frame entry rated per
+// transition becomes one line per transition, with that transition's two frames and action.
+ExportSummary export_dataset(const std::string& store_dir, const std::string& out_dir,
+                             const ExportOptions& options = {});
+
+}  // namespace erlvlm::teacher

@@ -1,0 +1,202 @@
+#include "erlvlm/teacher/consistency.h"
+
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+
+namespace fs = std::filesystem;
+
+namespace erlvlm::teacher {
+
+Trajectory load_recording(const std::string& dir, int episode, int stride) {
+  std::string index = (fs::path(dir) / "index.jsonl").string();
+  std::ifstream in(index);
+  if (!in) throw Error(index + ": cannot read (is " + dir + " a recording from `erlvlm env rollout --record`?)");
+  Trajectory t;
+  std::string line;
+  int line_no = 0, kept = 0;
+  while (std::getline(in, line)) {
+    ++line_no;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    nlohmann::json j;
+    try {
+      j = nlohmann::json::parse(line);
+    } catch (const nlohmann::json::exception& e) {
+      throw Error(index + ":" + std::to_string(line_no) + ": not JSON");
+    }
+    if (j.value("episode", -1) != episode) continue;
+    if (kept++ % std::max(1, stride) != 0) continue;
+    if (!j.contains("frames") || !j["frames"].is_array() || j["frames"].empty())
+      throw Error(index + ":" + std::to_string(line_no) + ": no \"frames\"");
+    t.frames.push_back(load_image((fs::path(dir) / j["frames"].back().get<std::string>()).string()));
+    t.success.push_back(j.value("success", false));
+    t.progress.push_back(j.value("progress", 0.0));
+    t.steps.push_back(j.value("step", static_cast<int>(t.steps.size())));
+  }
+  if (t.frames.empty()) throw Error(index + ": no steps of episode " + std::to_string(episode));
+  return t;
+}
+
+ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, int trials) {
+  if (traj.frames.size() != traj.success.size())
+    throw Error("consistency: need one success flag per frame");
+  ConsistencyResult r;
+  r.num_ratings = teacher.num_ratings();
+  r.success = traj.success;
+  r.steps = traj.steps;
+  std::vector<Segment> segments(traj.frames.size());
+  for (size_t i = 0; i < segments.size(); ++i) {
+    segments[i].frames = {traj.frames[i]};
+    segments[i].success = {traj.success[i]};
+    if (i < traj.progress.size()) segments[i].progress = {traj.progress[i]};
+  }
+  const int top = r.num_ratings - 1;
+  for (int t = 0; t < trials; ++t) {
+    auto answers = teacher.rate(segments);
+    std::vector<std::optional<int>> row;
+    int counted = 0, correct = 0;
+    for (size_t i = 0; i < answers.size(); ++i) {
+      if (!answers[i].ok()) {
+        ++r.failures;
+        row.emplace_back();
+        continue;
+      }
+      int v = *answers[i].rating;
+      row.push_back(v);
+      if (v == 0 || v == top) {
+        ++counted;
+        correct += (v == top) == static_cast<bool>(traj.success[i]);
+      }
+    }
+    r.ratings.push_back(row);
+    r.accuracy.push_back(counted ? static_cast<double>(correct) / counted
+                                 : std::numeric_limits<double>::quiet_NaN());
+  }
+  double sum = 0;
+  for (size_t i = 0; i < segments.size(); ++i) {
+    std::map<int, int> count;
+    int answered = 0;
+    for (const auto& row : r.ratings)
+      if (row[i]) ++count[*row[i]], ++answered;
+    int modal = 0;
+    for (const auto& [v, c] : count) modal = std::max(modal, c);
+    r.agreement.push_back(answered ? static_cast<double>(modal) / answered : 0.0);
+    sum += r.agreement.back();
+  }
+  r.mean_agreement = segments.empty() ? 0 : sum / segments.size();
+  double s = 0, s2 = 0;
+  int k = 0;
+  for (double a : r.accuracy)
+    if (!std::isnan(a)) s += a, s2 += a * a, ++k;
+  r.accuracy_mean = k ? s / k : std::numeric_limits<double>::quiet_NaN();
+  r.accuracy_std = k ? std::sqrt(std::max(0.0, s2 / k - r.accuracy_mean * r.accuracy_mean))
+                     : std::numeric_limits<double>::quiet_NaN();
+  return r;
+}
+
+namespace {
+
+std::string quote_gp(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    out += c;
+  }
+  return out + "\"";
+}
+
+nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
+
+}  // namespace
+
+void write_consistency_report(const ConsistencyResult& r, const std::vector<std::string>& labels,
+                              const std::string& title, const std::string& out_dir) {
+  std::error_code ec;
+  fs::create_directories(out_dir, ec);
+  if (ec) throw Error(out_dir + ": cannot create folder (" + ec.message() + ")");
+  nlohmann::json j;
+  j["title"] = title;
+  j["labels"] = labels;
+  j["steps"] = r.steps;
+  j["success"] = r.success;
+  j["mean_agreement"] = r.mean_agreement;
+  j["agreement"] = r.agreement;
+  j["accuracy_mean"] = number_or_null(r.accuracy_mean);
+  j["accuracy_std"] = number_or_null(r.accuracy_std);
+  nlohmann::json acc = nlohmann::json::array();
+  for (double a : r.accuracy) acc.push_back(number_or_null(a));
+  j["accuracy"] = acc;
+  j["failures"] = r.failures;
+  nlohmann::json rows = nlohmann::json::array();
+  for (const auto& row : r.ratings) {
+    nlohmann::json jr = nlohmann::json::array();
+    for (const auto& v : row) jr.push_back(v ? nlohmann::json(*v) : nlohmann::json(nullptr));
+    rows.push_back(jr);
+  }
+  j["ratings"] = rows;
+  write_file_atomic((fs::path(out_dir) / "consistency.json").string(), j.dump(1) + "\n");
+
+  // Matrix: row 0 = success (top label or bottom label), rows 1.. = trials; NaN = failed.
+  const int top = r.num_ratings - 1;
+  std::ostringstream dat;
+  auto emit_row = [&](const std::vector<std::optional<int>>& row) {
+    for (size_t i = 0; i < row.size(); ++i) dat << (i ? " " : "") << (row[i] ? std::to_string(*row[i]) : "NaN");
+    dat << "\n";
+  };
+  std::vector<std::optional<int>> succ;
+  for (bool s : r.success) succ.emplace_back(s ? top : 0);
+  emit_row(succ);
+  for (const auto& row : r.ratings) emit_row(row);
+  std::string dat_path = (fs::path(out_dir) / "consistency.dat").string();
+  write_file_atomic(dat_path, dat.str());
+
+  const int trials = static_cast<int>(r.ratings.size());
+  const int steps = static_cast<int>(r.success.size());
+  std::ostringstream gp;
+  gp << "set terminal pngcairo size " << std::max(640, std::min(2400, steps * 8 + 200)) << ","
+     << 120 + 28 * (trials + 1) << " font 'sans,10'\n"
+     << "set output " << quote_gp((fs::path(out_dir) / "consistency.png").string()) << "\n"
+     << "set title " << quote_gp(title + "  (agreement " + std::to_string(r.mean_agreement).substr(0, 5) +
+                                 ", accuracy " +
+                                 (std::isnan(r.accuracy_mean) ? std::string("n/a")
+                                                              : std::to_string(r.accuracy_mean).substr(0, 5)) + ")")
+     << " noenhanced\n"
+     << "set xlabel 'step'\nset yrange [" << trials << ".5:-0.5]\nset xrange [-0.5:" << steps - 0.5 << "]\n"
+     << "set ytics (\"success\" 0";
+  for (int t = 1; t <= trials; ++t) gp << ", \"trial " << t << "\" " << t;
+  gp << ")\nset cbrange [-0.5:" << top + 0.5 << "]\nset cbtics (";
+  for (int i = 0; i <= top; ++i) gp << (i ? ", " : "") << quote_gp(labels[i]) << " " << i;
+  gp << ")\nset palette maxcolors " << top + 1 << "\nset palette defined (0 '#d7191c', "
+     << (top > 1 ? "0.5 '#fdae61', " : "") << "1 '#1a9641')\n";
+  if (!r.steps.empty()) {
+    gp << "set xtics (";
+    int every = std::max(1, steps / 10);
+    for (int i = 0; i < steps; i += every) gp << (i ? ", " : "") << "\"" << r.steps[i] << "\" " << i;
+    gp << ")\n";
+  }
+  gp << "unset key\nplot " << quote_gp(dat_path) << " matrix with image\n";
+  std::string gp_path = (fs::path(out_dir) / "consistency.gp").string();
+  write_file_atomic(gp_path, gp.str());
+  std::string cmd = "gnuplot '" + gp_path + "' 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  if (!p) throw Error("cannot run gnuplot (install gnuplot-nox)");
+  std::string output;
+  char buf[256];
+  while (fgets(buf, sizeof buf, p)) output += buf;
+  int rc = pclose(p);
+  if (rc != 0) {
+    auto nl = output.find('\n');
+    throw Error("gnuplot failed on " + gp_path + ": " + output.substr(0, nl == std::string::npos ? 200 : nl) +
+                (rc == 127 * 256 ? " (install gnuplot-nox)" : ""));
+  }
+}
+
+}  // namespace erlvlm::teacher

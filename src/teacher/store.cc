@@ -1,0 +1,185 @@
+#include "erlvlm/teacher/store.h"
+
+#include <openssl/evp.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <set>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+
+namespace fs = std::filesystem;
+
+namespace erlvlm::teacher {
+
+std::string sha256_hex(const void* data, size_t size) {
+  unsigned char digest[EVP_MAX_MD_SIZE];
+  unsigned int len = 0;
+  if (EVP_Digest(data, size, digest, &len, EVP_sha256(), nullptr) != 1)
+    throw Error("SHA-256 failed (OpenSSL)");
+  static const char* hex = "0123456789abcdef";
+  std::string out;
+  for (unsigned int i = 0; i < len; ++i) {
+    out += hex[digest[i] >> 4];
+    out += hex[digest[i] & 15];
+  }
+  return out;
+}
+
+AnswerStore::AnswerStore(std::string dir) : dir_(std::move(dir)) {
+  std::error_code ec;
+  fs::create_directories(fs::path(dir_) / "entries", ec);
+  fs::create_directories(fs::path(dir_) / "images", ec);
+  if (ec) throw Error("answer store " + dir_ + ": cannot create folder (" + ec.message() + ")");
+}
+
+std::string AnswerStore::entry_path(const std::string& key) const {
+  return (fs::path(dir_) / "entries" / key.substr(0, 2) / (key + ".json")).string();
+}
+
+std::optional<nlohmann::json> AnswerStore::get(const std::string& key) const {
+  std::string path = entry_path(key);
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return std::nullopt;
+  try {
+    return nlohmann::json::parse(read_file(path));
+  } catch (const nlohmann::json::exception&) {
+    return std::nullopt;  // a damaged entry is asked again (and overwritten)
+  }
+}
+
+void AnswerStore::put(const std::string& key, nlohmann::json entry,
+                      const std::vector<std::vector<uint8_t>>& frame_pngs) {
+  nlohmann::json hashes = nlohmann::json::array();
+  for (const auto& png : frame_pngs) {
+    std::string h = sha256_hex(png.data(), png.size());
+    hashes.push_back(h);
+    std::string path = (fs::path(dir_) / "images" / (h + ".png")).string();
+    std::error_code ec;
+    if (!fs::exists(path, ec))
+      write_file_atomic(path, std::string(png.begin(), png.end()));
+  }
+  entry["frames"] = hashes;
+  entry["key"] = key;
+  std::string path = entry_path(key);
+  std::error_code ec;
+  fs::create_directories(fs::path(path).parent_path(), ec);
+  write_file_atomic(path, entry.dump(1) + "\n");
+}
+
+void AnswerStore::record_failure(const nlohmann::json& failure) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::ofstream out(fs::path(dir_) / "failures.jsonl", std::ios::app);
+  out << failure.dump() << "\n";
+}
+
+std::vector<std::string> AnswerStore::keys() const {
+  std::vector<std::string> out;
+  std::error_code ec;
+  fs::path root = fs::path(dir_) / "entries";
+  if (!fs::exists(root, ec)) return out;
+  for (const auto& e : fs::recursive_directory_iterator(root, ec)) {
+    if (e.is_regular_file() && e.path().extension() == ".json") out.push_back(e.path().stem());
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+namespace {
+
+std::string yaml_quote(const std::string& s) {
+  std::string out = "\"";
+  for (char c : s) {
+    if (c == '"' || c == '\\') out += '\\';
+    if (c == '\n') { out += "\\n"; continue; }
+    out += c;
+  }
+  return out + "\"";
+}
+
+}  // namespace
+
+ExportSummary export_dataset(const std::string& store_dir, const std::string& out_dir,
+                             const ExportOptions& options) {
+  AnswerStore store(store_dir);
+  ExportSummary summary;
+  std::error_code ec;
+  if (fs::exists(fs::path(out_dir) / "ratings.jsonl", ec) && !options.overwrite)
+    throw Error(out_dir + " already holds a ratings.jsonl (pass overwrite to replace it)");
+  fs::create_directories(fs::path(out_dir) / "images", ec);
+  if (ec) throw Error(out_dir + ": cannot create folder (" + ec.message() + ")");
+
+  std::string task;
+  nlohmann::json labels;
+  std::string lines;
+  int image_index = 0;
+  std::map<std::string, std::string> written;  // image hash -> relative path
+  auto image_path = [&](const std::string& hash) {
+    auto it = written.find(hash);
+    if (it != written.end()) return it->second;
+    char name[32];
+    std::snprintf(name, sizeof name, "images/%06d.png", image_index++);
+    fs::path src = fs::path(store_dir) / "images" / (hash + ".png");
+    fs::copy_file(src, fs::path(out_dir) / name, fs::copy_options::overwrite_existing, ec);
+    if (ec) throw Error("answer store: missing image " + src.string() + " (" + ec.message() + ")");
+    return written[hash] = name;
+  };
+  for (const auto& key : store.keys()) {
+    auto e = store.get(key);
+    if (!e || !e->contains("rating") || (*e)["rating"].is_null()) continue;
+    ++summary.entries;
+    std::string t = e->value("task", "");
+    if (!options.task.empty() && t != options.task) {
+      ++summary.skipped;
+      continue;
+    }
+    if (summary.ratings == 0) {
+      task = t;
+      labels = (*e)["labels"];
+    } else if (t != task || (*e)["labels"] != labels) {
+      throw Error("answer store " + store_dir +
+                  " mixes tasks or rating scales; export one task at a time ('" + task +
+                  "' and '" + t + "')");
+    }
+    const auto& frames = (*e)["frames"];
+    const auto& actions = e->value("actions", nlohmann::json::array());
+    const auto& per_transition = e->value("transition_ratings", nlohmann::json::array());
+    auto emit = [&](nlohmann::json frame_list, nlohmann::json action_list, int rating) {
+      nlohmann::json line;
+      line["frames"] = std::move(frame_list);
+      line["rating"] = rating;
+      if (!action_list.empty()) line["actions"] = std::move(action_list);
+      line["teacher"] = e->value("teacher", "");
+      line["text"] = e->value("analysis", "");
+      lines += line.dump() + "\n";
+      ++summary.ratings;
+    };
+    if (frames.size() > 1 && per_transition.size() + 1 == frames.size()) {
+      for (size_t i = 0; i < per_transition.size(); ++i) {
+        nlohmann::json acts = nlohmann::json::array();
+        if (i < actions.size()) acts.push_back(actions[i]);
+        emit({image_path(frames[i]), image_path(frames[i + 1])}, acts,
+             per_transition[i].get<int>());
+      }
+    } else {
+      nlohmann::json paths = nlohmann::json::array();
+      for (const auto& f : frames) paths.push_back(image_path(f));
+      emit(paths, actions, (*e)["rating"].get<int>());
+    }
+  }
+  write_file_atomic((fs::path(out_dir) / "ratings.jsonl").string(), lines);
+  std::string yaml = "num_ratings: " + std::to_string(labels.is_array() ? labels.size() : 0) +
+                     "\nrating_labels: [";
+  if (labels.is_array()) {
+    for (size_t i = 0; i < labels.size(); ++i)
+      yaml += (i ? ", " : "") + yaml_quote(labels[i].get<std::string>());
+  }
+  yaml += "]\ntask_description: " + yaml_quote(task) + "\n";
+  write_file_atomic((fs::path(out_dir) / "dataset.yaml").string(), yaml);
+  return summary;
+}
+
+}  // namespace erlvlm::teacher
