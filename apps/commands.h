@@ -6,5 +6,6 @@
 namespace erlvlm::cli {
 
 void register_reward_commands(CLI::App& app);  // cmd_reward.cc: reward fit / reward predict
+void register_teacher_commands(CLI::App& app);  // cmd_teacher.cc: rate / consistency / export-ratings
 
 }  // namespace erlvlm::cli

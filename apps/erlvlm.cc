@@ -11,6 +11,7 @@ int main(int argc, char** argv) {
   CLI::App app{"erlvlm: reinforcement learning from vision-language-model ratings (ERL-VLM)"};
   app.require_subcommand(1);
   erlvlm::cli::register_reward_commands(app);
+  erlvlm::cli::register_teacher_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

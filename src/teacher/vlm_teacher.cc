@@ -443,8 +443,9 @@ class VlmTeacher : public Teacher {
       int k = keys_.size() ? keys_.acquire() : -2;
       if (k == -1) {
         std::string last = reply.error;
+        bool quota = reply.failure == Failure::RateLimited;
         reply = {};
-        reply.failure = Failure::Auth;
+        reply.failure = quota ? Failure::RateLimited : Failure::Auth;
         reply.error = "every API key was refused or has run out of quota" +
                       (last.empty() ? std::string() : " (last: " + last + ")");
         break;

@@ -1,0 +1,155 @@
+// Teacher commands: rate, consistency, export-ratings. Thin: parse, build the config, call the
+// library, print.
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <nlohmann/json.hpp>
+
+#include "commands.h"
+#include "erlvlm/core/error.h"
+#include "erlvlm/teacher/consistency.h"
+#include "erlvlm/teacher/store.h"
+#include "erlvlm/teacher/teacher.h"
+
+namespace erlvlm::cli {
+
+namespace {
+
+using teacher::teacher_config_schema;
+
+// Flags shared by the teacher commands; each becomes a config override.
+struct TeacherFlags {
+  std::vector<std::string> config_files, overrides;
+  std::string kind, description, base_url, model, cache_dir;
+  int num_ratings = 0, concurrency = 0;
+
+  void add_to(CLI::App* cmd) {
+    cmd->add_option("--teacher", kind, "synthetic | gemini | openai (config teacher.kind)");
+    cmd->add_option("--num-ratings", num_ratings, "rating levels n (config num_ratings)");
+    cmd->add_option("--base-url", base_url, "endpoint base URL (config teacher.base_url)");
+    cmd->add_option("--model", model, "model of both stages (config teacher.model)");
+    cmd->add_option("--cache-dir", cache_dir, "answer store folder (config teacher.cache_dir)");
+    cmd->add_option("--concurrency", concurrency, "concurrent requests (config teacher.concurrency)");
+    cmd->add_option("--config", config_files, "YAML config file (repeatable), applied in order")->allow_extra_args(false);
+    cmd->add_option("--set", overrides, "key=value config override (repeatable), after the files")->allow_extra_args(false);
+  }
+
+  Config resolve() const {
+    // String values are written as JSON strings so that YAML reads them back verbatim.
+    auto str = [](const std::string& k, const std::string& v) { return k + "=" + nlohmann::json(v).dump(); };
+    std::vector<std::string> o;
+    if (!kind.empty()) o.push_back(str("teacher.kind", kind));
+    if (!description.empty()) o.push_back(str("task_description", description));
+    if (!base_url.empty()) o.push_back(str("teacher.base_url", base_url));
+    if (!model.empty()) o.push_back(str("teacher.model", model));
+    if (!cache_dir.empty()) o.push_back(str("teacher.cache_dir", cache_dir));
+    if (num_ratings > 0) o.push_back("num_ratings=" + std::to_string(num_ratings));
+    if (concurrency > 0) o.push_back("teacher.concurrency=" + std::to_string(concurrency));
+    o.insert(o.end(), overrides.begin(), overrides.end());
+    return Config::resolve(teacher_config_schema(), config_files, o);
+  }
+};
+
+void print_failure_summary(const teacher::TeacherStats& s) {
+  std::string parts;
+  for (const auto& [k, v] : s.failures) parts += (parts.empty() ? "" : ", ") + k + " " + std::to_string(v);
+  if (!parts.empty()) std::fprintf(stderr, "erlvlm: failed queries: %s\n", parts.c_str());
+}
+
+}  // namespace
+
+void register_teacher_commands(CLI::App& app) {
+  {
+    auto flags = std::make_shared<TeacherFlags>();
+    auto images = std::make_shared<std::vector<std::string>>();
+    auto* cmd = app.add_subcommand("rate", "rate images with a teacher; one JSON line per image");
+    flags->add_to(cmd);
+    cmd->add_option("--task", flags->description, "task description (config task_description)");
+    cmd->add_option("images", *images, "image files (PNG, JPEG)")->required();
+    cmd->callback([flags, images] {
+      Config config = flags->resolve();
+      if (config.get_string("task_description").empty())
+        throw Error("rate needs a task description: --task \"...\" (or task_description in the config)");
+      auto t = teacher::make_teacher(config);  // a missing key or bad setting fails here, first
+      std::vector<teacher::Segment> segments;
+      for (const auto& path : *images) segments.push_back({{load_image(path)}, {}, {}, {}, {}});
+      auto answers = t->rate(segments);
+      int failed = 0;
+      for (size_t i = 0; i < answers.size(); ++i) {
+        const auto& a = answers[i];
+        nlohmann::json j = {{"image", (*images)[i]}, {"rating", nullptr}, {"label", nullptr},
+                            {"analysis", a.analysis()}, {"cached", a.cached}};
+        if (a.ok()) {
+          j["rating"] = *a.rating;
+          j["label"] = a.label;
+        } else {
+          ++failed;
+          j["error"] = std::string(teacher::failure_name(a.failure)) + ": " + a.error;
+        }
+        std::cout << j.dump() << "\n";
+      }
+      std::cout.flush();
+      print_failure_summary(t->stats());
+      if (failed) throw CLI::RuntimeError(1);
+    });
+  }
+  {
+    auto flags = std::make_shared<TeacherFlags>();
+    auto opt = std::make_shared<std::tuple<std::string, std::string, std::string, int, int, int, bool>>(
+        "", "", "consistency", 0, 1, 10, false);
+    auto* cmd = app.add_subcommand(
+        "consistency", "rate an expert trajectory repeatedly: per-step agreement and accuracy (appendix F)");
+    flags->add_to(cmd);
+    cmd->add_option("--task", std::get<0>(*opt), "task name (title of the report)");
+    cmd->add_option("--description", flags->description, "task description (config task_description)");
+    cmd->add_option("--recording", std::get<1>(*opt), "an env rollout recording (index.jsonl + frames)");
+    cmd->add_option("--out", std::get<2>(*opt), "report folder")->capture_default_str();
+    cmd->add_option("--episode", std::get<3>(*opt), "episode of the recording")->capture_default_str();
+    cmd->add_option("--stride", std::get<4>(*opt), "rate every k-th step")->capture_default_str();
+    cmd->add_option("--trials", std::get<5>(*opt), "repeated trials")->capture_default_str();
+    cmd->add_flag("--use-cache", std::get<6>(*opt), "answer from the store (off: each trial asks again)");
+    cmd->callback([flags, opt] {
+      auto& [task, recording, out, episode, stride, trials, use_cache] = *opt;
+      if (recording.empty())
+        throw Error("consistency needs --recording DIR (record the expert with `erlvlm env rollout --record DIR`)");
+      if (trials < 1) throw Error("--trials must be at least 1");
+      Config config = flags->resolve();
+      if (!use_cache) config.set("teacher.cache_dir", "\"\"", "consistency (each trial asks again)");
+      if (config.get_string("task_description").empty() && config.get_string("teacher.kind") != "synthetic")
+        throw Error("consistency needs a task description: --description \"...\" (or task_description)");
+      auto traj = teacher::load_recording(recording, episode, stride);
+      auto t = teacher::make_teacher(config);
+      auto result = teacher::check_consistency(*t, traj, trials);
+      std::string title = (task.empty() ? std::filesystem::path(recording).filename().string() : task) + " | " + t->name() + " | n=" +
+                          std::to_string(t->num_ratings());
+      teacher::write_consistency_report(result, t->labels(), title, out);
+      auto num = [](double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); };
+      nlohmann::json j = {{"steps", result.success.size()}, {"trials", trials},
+                          {"mean_agreement", result.mean_agreement}, {"accuracy_mean", num(result.accuracy_mean)},
+                          {"accuracy_std", num(result.accuracy_std)}, {"failures", result.failures},
+                          {"picture", out + "/consistency.png"}, {"report", out + "/consistency.json"}};
+      std::cout << j.dump() << std::endl;
+      print_failure_summary(t->stats());
+    });
+  }
+  {
+    auto args = std::make_shared<std::tuple<std::string, std::string, std::string, bool>>("", "", "", false);
+    auto* cmd = app.add_subcommand("export-ratings", "write a teacher answer store as a rating dataset");
+    cmd->add_option("--store", std::get<0>(*args), "answer store folder (teacher.cache_dir)")->required();
+    cmd->add_option("--out", std::get<1>(*args), "rating dataset folder to write")->required();
+    cmd->add_option("--task", std::get<2>(*args), "only entries of this task description");
+    cmd->add_flag("--overwrite", std::get<3>(*args), "replace an existing ratings.jsonl");
+    cmd->callback([args] {
+      teacher::ExportOptions o;
+      o.task = std::get<2>(*args);
+      o.overwrite = std::get<3>(*args);
+      auto s = teacher::export_dataset(std::get<0>(*args), std::get<1>(*args), o);
+      std::cout << nlohmann::json({{"entries", s.entries}, {"ratings", s.ratings}, {"skipped", s.skipped}}).dump()
+                << std::endl;
+    });
+  }
+}
+
+}  // namespace erlvlm::cli
