@@ -533,6 +533,7 @@ class VlmTeacher : public Teacher {
     c->set_read_timeout(s, us);
     c->set_write_timeout(s, us);
     c->set_keep_alive(true);
+    c->set_tcp_nodelay(true);  // without it Nagle + delayed ACK add ~40 ms to a small request
     return c;
   }
 

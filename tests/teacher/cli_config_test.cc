@@ -1,0 +1,128 @@
+// The shipped teacher configs, and the `erlvlm rate` / `erlvlm consistency` commands run as a
+// user runs them (against a local server).
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+#include "erlvlm/teacher/prompts.h"
+#include "fake_vlm.h"
+#include "helpers.h"
+
+namespace erlvlm::teacher {
+namespace {
+
+using namespace testing;
+namespace fs = std::filesystem;
+
+const std::string kConfigs = std::string(ERLVLM_SOURCE_DIR) + "/configs/teachers";
+
+TEST(Configs, EveryShippedTeacherConfigResolvesAndBuilds) {
+  setenv("GEMINI_API_KEY", kSecret, 1);
+  int n = 0;
+  for (const auto& e : fs::directory_iterator(kConfigs)) {
+    if (e.path().extension() != ".yaml") continue;
+    ++n;
+    auto cfg = Config::resolve(teacher_config_schema(), {e.path().string()}, {"teacher.cache_dir=\"\""});
+    EXPECT_NO_THROW(make_teacher(cfg)) << e.path();
+  }
+  EXPECT_GE(n, 6);
+}
+
+TEST(Configs, PaperPromptFileEqualsTheBuiltInDefaults) {
+  auto file = Config::resolve(teacher_config_schema(), {kConfigs + "/prompts_paper.yaml"}, {});
+  auto def = Config::resolve(teacher_config_schema(), {}, {});
+  for (const char* k : {"analysis", "rating", "segment_analysis", "segment_rating", "pair_image_1",
+                        "pair_image_2", "pair_analysis", "pair_rating"}) {
+    std::string key = std::string("teacher.prompt.") + k;
+    EXPECT_EQ(file.get_string(key), def.get_string(key)) << key;
+  }
+  EXPECT_EQ(file.get_string_list("teacher.label_definitions"), def.get_string_list("teacher.label_definitions"));
+}
+
+struct Run {
+  int rc;
+  std::string out;
+};
+Run run(const std::string& args) {
+  std::string cmd = std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  char buf[4096];
+  while (size_t k = fread(buf, 1, sizeof buf, p)) out.append(buf, k);
+  int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+bool have_cli() { return fs::exists(std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm"); }
+
+TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
+  if (!have_cli()) GTEST_SKIP() << "erlvlm not built";
+  std::string dir = temp_dir("cli_rate");
+  save_png(dir + "/good.png", test_image(1));
+  FakeVlm server([](const Recorded& r, int) {
+    return r.has_image ? openai_text("The drawer is open.") : openai_text("Rating: Good");
+  });
+  setenv("ERLVLM_TEST_KEY", kSecret, 1);
+  std::string common = "--teacher openai --base-url " + server.url() +
+                       " --model m --set teacher.api_key_env=ERLVLM_TEST_KEY --cache-dir " + dir + "/store" +
+                       " --task \"The drawer is opened.\" ";
+  auto ok = run("rate " + common + dir + "/good.png");
+  EXPECT_EQ(ok.rc, 0) << ok.out;
+  auto j = nlohmann::json::parse(ok.out.substr(0, ok.out.find('\n')));
+  EXPECT_EQ(j["rating"], 2);
+  EXPECT_EQ(j["label"], "Good");
+  EXPECT_EQ(j["analysis"], "The drawer is open.");
+  EXPECT_EQ(j["cached"], false);
+  auto again = run("rate " + common + dir + "/good.png " + dir + "/missing.png");
+  EXPECT_EQ(again.rc, 2) << again.out;  // an unreadable image is an error before any request
+  int before = server.count();
+  auto cached = run("rate " + common + dir + "/good.png");
+  EXPECT_EQ(server.count(), before);
+  EXPECT_NE(cached.out.find("\"cached\":true"), std::string::npos) << cached.out;
+  // A server that fails: rating null, an error, exit 1.
+  FakeVlm down([](const Recorded&, int) { return openai_error(500, "down"); });
+  auto bad = run("rate --teacher openai --base-url " + down.url() +
+                 " --model m --set teacher.api_key_env=ERLVLM_TEST_KEY --set teacher.max_retries=0 --task x " +
+                 dir + "/good.png");
+  EXPECT_EQ(bad.rc, 1) << bad.out;
+  auto line = nlohmann::json::parse(bad.out.substr(0, bad.out.find('\n')));
+  EXPECT_TRUE(line["rating"].is_null());
+  EXPECT_NE(line["error"].get<std::string>().find("server_error"), std::string::npos);
+  for (const auto& r : {ok, again, cached, bad}) EXPECT_EQ(r.out.find(kSecret), std::string::npos);
+}
+
+TEST(Cli, MissingKeyIsAnErrorBeforeAnyWork) {
+  if (!have_cli()) GTEST_SKIP() << "erlvlm not built";
+  auto r = run("rate --teacher gemini --set teacher.api_key_env=ERLVLM_UNSET_KEY --task x /nonexistent.png");
+  EXPECT_EQ(r.rc, 2);
+  EXPECT_NE(r.out.find("erlvlm: error: teacher.kind=gemini needs an API key"), std::string::npos) << r.out;
+}
+
+TEST(Cli, ConsistencyFromARecording) {
+  if (!have_cli()) GTEST_SKIP() << "erlvlm not built";
+  std::string dir = temp_dir("cli_consistency");
+  fs::create_directories(dir + "/rec/episode_000");
+  std::string index;
+  for (int s = 0; s < 6; ++s) {
+    std::string name = "episode_000/frame_000" + std::to_string(s) + ".png";
+    save_png(dir + "/rec/" + name, test_image(s, 8, 8));
+    index += nlohmann::json({{"episode", 0}, {"step", s}, {"frames", {name}}, {"action", {0.0}}, {"reward", 0.0},
+                             {"progress", s / 5.0}, {"success", s >= 4}})
+                 .dump() +
+             "\n";
+  }
+  write_file_atomic(dir + "/rec/index.jsonl", index);
+  auto r = run("consistency --teacher synthetic --task drawer-open --recording " + dir + "/rec --trials 3 --out " +
+               dir + "/out");
+  ASSERT_EQ(r.rc, 0) << r.out;
+  auto j = nlohmann::json::parse(r.out.substr(0, r.out.find('\n')));
+  EXPECT_EQ(j["steps"], 6);
+  EXPECT_DOUBLE_EQ(j["mean_agreement"].get<double>(), 1.0);
+  EXPECT_TRUE(fs::exists(dir + "/out/consistency.png"));
+}
+
+}  // namespace
+}  // namespace erlvlm::teacher
