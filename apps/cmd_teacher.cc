@@ -88,7 +88,7 @@ void register_teacher_commands(CLI::App& app) {
           ++failed;
           j["error"] = std::string(teacher::failure_name(a.failure)) + ": " + a.error;
         }
-        std::cout << j.dump() << "\n";
+        std::cout << j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
       }
       std::cout.flush();
       print_failure_summary(t->stats());

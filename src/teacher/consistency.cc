@@ -142,7 +142,7 @@ void write_consistency_report(const ConsistencyResult& r, const std::vector<std:
     rows.push_back(jr);
   }
   j["ratings"] = rows;
-  write_file_atomic((fs::path(out_dir) / "consistency.json").string(), j.dump(1) + "\n");
+  write_file_atomic((fs::path(out_dir) / "consistency.json").string(), j.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 
   // Matrix: row 0 = success (top label or bottom label), rows 1.. = trials; NaN = failed.
   const int top = r.num_ratings - 1;

@@ -53,6 +53,9 @@ std::optional<nlohmann::json> AnswerStore::get(const std::string& key) const {
 
 void AnswerStore::put(const std::string& key, nlohmann::json entry,
                       const std::vector<std::vector<uint8_t>>& frame_pngs) {
+  // One writer at a time: two workers may write the same image, and write_file_atomic's
+  // temporary name is per process.
+  std::lock_guard<std::mutex> lock(mutex_);
   nlohmann::json hashes = nlohmann::json::array();
   for (const auto& png : frame_pngs) {
     std::string h = sha256_hex(png.data(), png.size());
@@ -67,13 +70,13 @@ void AnswerStore::put(const std::string& key, nlohmann::json entry,
   std::string path = entry_path(key);
   std::error_code ec;
   fs::create_directories(fs::path(path).parent_path(), ec);
-  write_file_atomic(path, entry.dump(1) + "\n");
+  write_file_atomic(path, entry.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
 void AnswerStore::record_failure(const nlohmann::json& failure) {
   std::lock_guard<std::mutex> lock(mutex_);
   std::ofstream out(fs::path(dir_) / "failures.jsonl", std::ios::app);
-  out << failure.dump() << "\n";
+  out << failure.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
 }
 
 std::vector<std::string> AnswerStore::keys() const {
@@ -154,7 +157,7 @@ ExportSummary export_dataset(const std::string& store_dir, const std::string& ou
       if (!action_list.empty()) line["actions"] = std::move(action_list);
       line["teacher"] = e->value("teacher", "");
       line["text"] = e->value("analysis", "");
-      lines += line.dump() + "\n";
+      lines += line.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n";
       ++summary.ratings;
     };
     if (frames.size() > 1 && per_transition.size() + 1 == frames.size()) {

@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <ctime>
 #include <functional>
 #include <thread>
@@ -152,7 +153,7 @@ class VlmTeacher : public Teacher {
       try {
         Query q = rating_query(segments[i]);
         r = run_query(w, q);
-      } catch (const Error& e) {
+      } catch (const std::exception& e) {
         r.failure = Failure::BadRequest;
         r.error = e.what();
       }
@@ -176,7 +177,7 @@ class VlmTeacher : public Teacher {
       QueryResult r;
       try {
         r = run_query(w, preference_query(first[i], second[i]));
-      } catch (const Error& e) {
+      } catch (const std::exception& e) {
         r.failure = Failure::BadRequest;
         r.error = e.what();
       }
@@ -342,7 +343,12 @@ class VlmTeacher : public Teacher {
     } else {
       e["preference"] = r.values[0];
     }
-    store_->put(r.key, e, q.type == "rating" ? q.frames : std::vector<std::vector<uint8_t>>{});
+    try {
+      store_->put(r.key, e, q.type == "rating" ? q.frames : std::vector<std::vector<uint8_t>>{});
+    } catch (const std::exception& ex) {
+      // The answer is still returned; only its copy on disk is missing.
+      std::fprintf(stderr, "erlvlm: warning: answer store %s: %s\n", store_->dir().c_str(), ex.what());
+    }
   }
 
   void record_failure(const Query& q, const QueryResult& r) {
@@ -453,7 +459,7 @@ class VlmTeacher : public Teacher {
       bool constrained = constrained_.load() && req.constraint != wire::Constraint::None;
       httplib::Headers headers;
       for (const auto& [h, v] : wire_->auth(k >= 0 ? keys_.key(k) : "")) headers.emplace(h, v);
-      std::string body = wire_->body(req, constrained).dump();
+      std::string body = wire_->body(req, constrained).dump(-1, ' ', false, json::error_handler_t::replace);
       auto res = w.client->Post(path.c_str(), headers, body, "application/json");
       ++rec.attempts;
       {
