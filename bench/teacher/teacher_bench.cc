@@ -3,7 +3,10 @@
 // the client's own cost - PNG encoding, base64, JSON - is small next to a VLM's latency).
 #include <benchmark/benchmark.h>
 
+#include <random>
+
 #include "erlvlm/core/config.h"
+#include "erlvlm/teacher/client.h"
 #include "erlvlm/teacher/teacher.h"
 #include "fake_vlm.h"
 
@@ -37,6 +40,10 @@ void BM_RateSegments(benchmark::State& state) {
     for (size_t p = 0; p < img.pixels.size(); ++p) img.pixels[p] = static_cast<uint8_t>(p * 13 + i * 101);
     segs[i].frames = {img};
   }
+  // Warm-up call: opens the workers' keep-alive connections (the teacher keeps them between
+  // calls, as a trainer's sessions do). The fake server's listen backlog is small (5), so eight
+  // simultaneous first connects can wait for a SYN retransmit (~1 s); that is not measured.
+  t->rate(segs);
   int64_t ok = 0;
   for (auto _ : state) {
     auto answers = t->rate(segs);
@@ -53,8 +60,30 @@ BENCHMARK(BM_RateSegments)
     ->Args({1, 224})
     ->Args({8, 224})
     ->Args({8, 64})
-    ->Iterations(2)
+    ->Args({1, 64})
+    ->Iterations(3)
     ->UseRealTime()
     ->Unit(benchmark::kMillisecond);
+
+}  // namespace
+
+namespace {
+
+// The client's own CPU cost per single-image query: PNG encoding and base64 of one frame.
+void BM_EncodeFrame(benchmark::State& state) {
+  const int side = static_cast<int>(state.range(0));
+  erlvlm::Image img(side, side);
+  std::mt19937 rng(1);  // noise: the worst case for PNG (a real render compresses better)
+  for (auto& px : img.pixels) px = static_cast<uint8_t>(rng());
+  size_t bytes = 0;
+  for (auto _ : state) {
+    auto png = erlvlm::encode_png(img);
+    auto b64 = erlvlm::teacher::base64_encode(png);
+    bytes = b64.size();
+    benchmark::DoNotOptimize(b64.data());
+  }
+  state.counters["base64_bytes"] = static_cast<double>(bytes);
+}
+BENCHMARK(BM_EncodeFrame)->Arg(224)->Unit(benchmark::kMillisecond);
 
 }  // namespace

@@ -543,15 +543,23 @@ class VlmTeacher : public Teacher {
     return c;
   }
 
+  // Runs job(worker, i) for i in [0, n) on up to teacher.concurrency threads. Each worker keeps
+  // its connection (keep-alive) from one call to the next, so a batch every few minutes does not
+  // pay a new TCP + TLS handshake per request. Calls are serialised (rate/compare from several
+  // threads at once queue here).
   void run_parallel(size_t n, const std::function<void(Worker&, size_t)>& job) {
+    std::lock_guard<std::mutex> lock(run_mutex_);
+    int threads = static_cast<int>(std::min<size_t>(concurrency_, n));
+    if (clients_.size() < static_cast<size_t>(threads)) clients_.resize(threads);
     std::atomic<size_t> next{0};
     auto loop = [&](int index) {
       Worker w;
-      w.client = make_client();
-      w.rng.seed(static_cast<uint64_t>(seed_) * 7919 + index + 1);
+      w.client = clients_[index] ? std::move(clients_[index]) : make_client();
+      w.rng.seed(static_cast<uint64_t>(seed_) * 7919 + (calls_ << 8) + index + 1);
       for (size_t i; (i = next++) < n;) job(w, i);
+      clients_[index] = std::move(w.client);
     };
-    int threads = static_cast<int>(std::min<size_t>(concurrency_, n));
+    ++calls_;
     if (threads <= 1) {
       if (n) loop(0);
       return;
@@ -584,6 +592,9 @@ class VlmTeacher : public Teacher {
   std::unique_ptr<AnswerStore> store_;
   mutable std::mutex stats_mutex_;
   TeacherStats stats_;
+  std::mutex run_mutex_;
+  std::vector<std::unique_ptr<httplib::Client>> clients_;  // one per worker, kept between calls
+  uint64_t calls_ = 0;
 };
 
 }  // namespace
