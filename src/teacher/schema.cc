@@ -57,6 +57,8 @@ ConfigSchema teacher_config_schema() {
                   "longest server retry hint waited for; a longer one fails the query")
       .add_double("teacher.timeout_s", 120.0, "read timeout of one request")
       .add_double("teacher.connect_timeout_s", 10.0, "connect timeout of one request")
+      .add_string("teacher.ca_cert_file", "",
+                  "https: PEM file of the CA(s) to trust, e.g. a gateway's (\"\" = the system's)")
       .add_double("teacher.requests_per_minute", 0, "client-side request limit (0 = none)")
       .add_int("teacher.budget", 0, "most queries (segments asked) this teacher sends (0 = no limit)")
       .add_string("teacher.cache_dir", "", "answer store folder (\"\" = no store)")

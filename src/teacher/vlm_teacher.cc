@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cstdio>
 #include <ctime>
+#include <fstream>
 #include <functional>
 #include <thread>
 
@@ -112,6 +113,9 @@ class VlmTeacher : public Teacher {
     retry_.max_hint_s = c.get_double("teacher.max_retry_wait_s");
     timeout_s_ = c.get_double("teacher.timeout_s");
     connect_timeout_s_ = c.get_double("teacher.connect_timeout_s");
+    ca_cert_file_ = c.get_string("teacher.ca_cert_file");
+    if (!ca_cert_file_.empty() && !std::ifstream(ca_cert_file_))
+      throw Error("teacher.ca_cert_file: cannot read " + ca_cert_file_);
     parse_retries_ = static_cast<int>(std::max<int64_t>(0, c.get_int("teacher.parse_retries")));
     std::string mode = c.get_string("teacher.constrained_output");
     auto_constraint_ = mode == "auto";
@@ -538,6 +542,7 @@ class VlmTeacher : public Teacher {
     set(timeout_s_, s, us);
     c->set_read_timeout(s, us);
     c->set_write_timeout(s, us);
+    if (!ca_cert_file_.empty()) c->set_ca_cert_path(ca_cert_file_);
     c->set_keep_alive(true);
     c->set_tcp_nodelay(true);  // without it Nagle + delayed ACK add ~40 ms to a small request
     return c;
@@ -577,6 +582,7 @@ class VlmTeacher : public Teacher {
   int64_t concurrency_ = 1;
   RetryPolicy retry_;
   double timeout_s_ = 120, connect_timeout_s_ = 10;
+  std::string ca_cert_file_;
   int parse_retries_ = 1;
   bool auto_constraint_ = true;
   std::atomic<bool> constrained_{true};

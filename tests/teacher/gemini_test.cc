@@ -377,3 +377,41 @@ TEST(Gemini, ComparePreferencesWithTwoImages) {
 
 }  // namespace
 }  // namespace erlvlm::teacher
+
+namespace erlvlm::teacher {
+namespace {
+
+using namespace testing;
+
+// The public endpoints are https: the same client against a local TLS server with a self-signed
+// certificate for 127.0.0.1, trusted through teacher.ca_cert_file.
+TEST(Gemini, WorksOverHttps) {
+  std::string dir = temp_dir("tls");
+  std::string cmd = "openssl req -x509 -newkey rsa:2048 -nodes -days 1 -subj /CN=127.0.0.1 "
+                    "-addext subjectAltName=IP:127.0.0.1 -keyout " + dir + "/key.pem -out " + dir +
+                    "/cert.pem >/dev/null 2>&1";
+  if (std::system(cmd.c_str()) != 0) GTEST_SKIP() << "openssl command not available";
+  httplib::SSLServer server((dir + "/cert.pem").c_str(), (dir + "/key.pem").c_str());
+  ASSERT_TRUE(server.is_valid());
+  std::atomic<int> calls{0};
+  server.Post(".*", [&](const httplib::Request& req, httplib::Response& res) {
+    ++calls;
+    bool image = req.body.find("inlineData") != std::string::npos;
+    res.set_content(image ? gemini_text("analysis").body : gemini_text("Good").body, "application/json");
+  });
+  int port = server.bind_to_any_port("127.0.0.1");
+  std::thread th([&] { server.listen_after_bind(); });
+  while (!server.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  std::string url = "https://127.0.0.1:" + std::to_string(port);
+  auto a = make_teacher(fast_config("gemini", url, {"teacher.ca_cert_file=" + dir + "/cert.pem"}))->rate({one_frame()})[0];
+  EXPECT_TRUE(a.ok()) << a.error;
+  // Without trusting the certificate the query fails (as a transport failure, not a rating).
+  auto b = make_teacher(fast_config("gemini", url, {"teacher.max_retries=0"}))->rate({one_frame()})[0];
+  EXPECT_EQ(b.failure, Failure::Transport) << b.error;
+  server.stop();
+  th.join();
+  EXPECT_EQ(calls, 2);
+}
+
+}  // namespace
+}  // namespace erlvlm::teacher
