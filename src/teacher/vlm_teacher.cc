@@ -150,6 +150,8 @@ class VlmTeacher : public Teacher {
     return s;
   }
 
+  void restore_budget_used(int64_t used) override { budget_.set_used(used); }
+
   std::vector<RatingAnswer> rate(const std::vector<Segment>& segments) override {
     std::vector<RatingAnswer> out(segments.size());
     run_parallel(segments.size(), [&](Worker& w, size_t i) {

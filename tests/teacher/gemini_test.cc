@@ -215,7 +215,7 @@ TEST(Gemini, APerDayQuotaDisablesTheKeyAndFailsWhenNoneIsLeft) {
   });
   auto t = make_teacher(fast_config("gemini", server.url()));
   auto a = t->rate({one_frame()})[0];
-  EXPECT_FALSE(a.ok());
+  EXPECT_EQ(a.failure, Failure::RateLimited) << a.error;
   EXPECT_EQ(server.count(), 1);
 }
 
@@ -288,6 +288,11 @@ TEST(Gemini, BudgetRefusesQueriesPastIt) {
   EXPECT_FALSE(answers[2].counted_against_budget);
   EXPECT_EQ(server.count(), 4);
   EXPECT_EQ(t->stats().budget_used, 2);
+  // A resumed run with its budget already spent asks nothing.
+  auto resumed = make_teacher(fast_config("gemini", server.url(), {"teacher.budget=2"}));
+  resumed->restore_budget_used(2);
+  EXPECT_EQ(resumed->rate({one_frame(4)})[0].failure, Failure::Budget);
+  EXPECT_EQ(server.count(), 4);
 }
 
 TEST(Gemini, RequestsPerMinuteSpacesRequests) {

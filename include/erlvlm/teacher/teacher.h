@@ -111,6 +111,8 @@ class Teacher {
   // "kind:model", e.g. "gemini:gemini-2.5-flash" (the rating model), "synthetic:progress".
   virtual std::string name() const = 0;
   virtual TeacherStats stats() const = 0;
+  // A resumed run restores the number of queries already spent against teacher.budget.
+  virtual void restore_budget_used(int64_t used) { (void)used; }
   const std::vector<std::string>& labels() const { return labels_; }
   int num_ratings() const { return static_cast<int>(labels_.size()); }
   const std::string& task_description() const { return task_; }
