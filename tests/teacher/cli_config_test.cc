@@ -92,6 +92,12 @@ TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
   EXPECT_TRUE(line["rating"].is_null());
   EXPECT_NE(line["error"].get<std::string>().find("server_error"), std::string::npos);
   for (const auto& r : {ok, again, cached, bad}) EXPECT_EQ(r.out.find(kSecret), std::string::npos);
+  // The store exports as a rating dataset.
+  auto exported = run("export-ratings --store " + dir + "/store --out " + dir + "/dataset");
+  ASSERT_EQ(exported.rc, 0) << exported.out;
+  EXPECT_NE(exported.out.find("\"ratings\":1"), std::string::npos) << exported.out;
+  EXPECT_TRUE(fs::exists(dir + "/dataset/ratings.jsonl"));
+  EXPECT_TRUE(fs::exists(dir + "/dataset/images/000000.png"));
 }
 
 TEST(Cli, MissingKeyIsAnErrorBeforeAnyWork) {

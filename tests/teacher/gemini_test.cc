@@ -364,6 +364,20 @@ TEST(Gemini, MultiFrameSegmentIsTiledWithActionsAndRatedPerTransition) {
   EXPECT_NE(rating_prompt.find("- Average: The task is partially completed"), std::string::npos);
 }
 
+TEST(Gemini, LastFrameModeRatesOnlyTheLastFrame) {
+  FakeVlm server(two_stage("Good"));
+  auto t = make_teacher(fast_config("gemini", server.url(), {"teacher.segment_mode=last_frame"}));
+  Segment s;
+  s.frames = {test_image(1), test_image(2), test_image(3)};
+  auto a = t->rate({s})[0];
+  ASSERT_TRUE(a.ok()) << a.error;
+  EXPECT_TRUE(a.transition_ratings.empty());
+  auto reqs = server.requests();
+  EXPECT_EQ(reqs[0].body["contents"][0]["parts"][0]["inlineData"]["data"],
+            base64_encode(encode_png(test_image(3))));
+  EXPECT_EQ(reqs[1].body["generationConfig"]["responseMimeType"], "text/x.enum");
+}
+
 TEST(Gemini, ComparePreferencesWithTwoImages) {
   FakeVlm server([](const Recorded& r, int) { return r.has_image ? gemini_text("Image 2 is closer.") : gemini_text("1"); });
   auto t = make_teacher(fast_config("gemini", server.url()));
