@@ -303,15 +303,52 @@ class VlmTeacher : public Teacher {
     return q;
   }
 
-  std::string query_key(const Query& q) const {
-    json k = {{"teacher", kind_}, {"analysis_model", analysis_model_}, {"rating_model", rating_model_},
-              {"generation", generation_}, {"system", prompts_.at("system")}, {"type", q.type},
-              {"texts", q.texts}, {"rating_prompt", q.rating_prompt}, {"choices", q.choices},
-              {"list_size", q.list_size}};
+  // Stage 1 alone (kept so that a query whose rating stage failed does not pay for its analysis
+  // again), and the whole query.
+  json analysis_key_fields(const Query& q) const {
     json images = json::array();
     for (const auto& img : q.images) images.push_back(sha256_hex(img.data(), img.size()));
-    k["images"] = images;
+    return {{"teacher", kind_}, {"analysis_model", analysis_model_}, {"generation", generation_},
+            {"system", prompts_.at("system")}, {"texts", q.texts}, {"images", images}};
+  }
+  std::string analysis_key(const Query& q) const {
+    json k = analysis_key_fields(q);
+    k["stage"] = "analysis";
     return sha256_hex(k.dump());
+  }
+  std::string query_key(const Query& q) const {
+    json k = analysis_key_fields(q);
+    k.update({{"rating_model", rating_model_}, {"type", q.type}, {"rating_prompt", q.rating_prompt},
+              {"choices", q.choices}, {"list_size", q.list_size}});
+    return sha256_hex(k.dump());
+  }
+
+  // The analysis text of an earlier query with the same stage 1, if the store has it.
+  bool reuse_analysis(const Query& q, QueryResult& r, wire::StageReply& reply) const {
+    if (!store_) return false;
+    auto e = store_->get(analysis_key(q));
+    if (!e || !e->contains("text")) return false;
+    StageRecord rec;
+    rec.name = "analysis";
+    rec.model = e->value("model", "");
+    rec.text = (*e)["text"];
+    r.stages.push_back(rec);
+    reply = {};
+    reply.text = rec.text;
+    return true;
+  }
+
+  void keep_analysis(const Query& q, const StageRecord& rec) const {
+    if (!store_) return;
+    try {
+      store_->put(analysis_key(q),
+                  {{"type", "analysis"}, {"teacher", name()}, {"model", rec.model}, {"text", rec.text},
+                   {"latency_s", rec.latency_s}, {"input_tokens", rec.input_tokens},
+                   {"output_tokens", rec.output_tokens}, {"time", utc_now()}},
+                  {});
+    } catch (const std::exception&) {
+      // Only a saving; the query goes on.
+    }
   }
 
   QueryResult from_store(const json& e) const {
@@ -409,8 +446,12 @@ class VlmTeacher : public Teacher {
       if (!q.texts[i].empty()) analysis.parts.push_back({q.texts[i], nullptr});
       if (i < q.images.size()) analysis.parts.push_back({"", &q.images[i]});
     }
-    auto reply = call_stage(w, analysis, "analysis", r);
-    if (reply.failure != Failure::None) return finish(reply.failure, "analysis: " + reply.error);
+    wire::StageReply reply;
+    if (!reuse_analysis(q, r, reply)) {
+      reply = call_stage(w, analysis, "analysis", r);
+      if (reply.failure != Failure::None) return finish(reply.failure, "analysis: " + reply.error);
+      keep_analysis(q, r.stages.back());
+    }
     std::string prompt = q.rating_prompt;
     size_t at = prompt.find(kAnalysisMarker);
     while (at != std::string::npos) {

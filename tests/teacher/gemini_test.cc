@@ -259,23 +259,36 @@ TEST(Gemini, StoreAnswersRepeatsFromDiskWithNoRequest) {
   auto other = make_teacher(fast_config("gemini", server.url(),
                                         {"teacher.cache_dir=" + dir, "teacher.rating_model=other"}));
   other->rate({one_frame(1)});
-  EXPECT_EQ(server.count(), 6);
+  EXPECT_EQ(server.count(), 5);  // a new rating; the same analysis is reused from the store
+  auto other_analysis = make_teacher(fast_config(
+      "gemini", server.url(), {"teacher.cache_dir=" + dir, "teacher.analysis_model=other"}));
+  other_analysis->rate({one_frame(1)});
+  EXPECT_EQ(server.count(), 7);
+  auto other_prompt = make_teacher(fast_config(
+      "gemini", server.url(), {"teacher.cache_dir=" + dir, "teacher.prompt.analysis=Look at {task}."}));
+  other_prompt->rate({one_frame(1)});
+  EXPECT_EQ(server.count(), 9);
 }
 
-TEST(Gemini, FailuresAreNotCachedAndAreAskedAgain) {
+TEST(Gemini, FailuresAreNotCachedAndAreAskedAgainButAPaidAnalysisIsKept) {
   std::string dir = temp_dir("gemini_fail");
   std::atomic<bool> broken{true};
   FakeVlm server([&](const Recorded& r, int) {
-    if (broken) return gemini_text("", "SAFETY");
-    return r.has_image ? gemini_text("analysis") : gemini_text("Good");
+    if (r.has_image) return gemini_text("analysis");
+    return broken ? gemini_text("", "SAFETY") : gemini_text("Good");
   });
   auto t = make_teacher(fast_config("gemini", server.url(), {"teacher.cache_dir=" + dir}));
-  EXPECT_FALSE(t->rate({one_frame()})[0].ok());
+  EXPECT_EQ(t->rate({one_frame()})[0].failure, Failure::Blocked);
+  EXPECT_EQ(server.count(), 2);
   broken = false;
   auto a = t->rate({one_frame()})[0];
-  EXPECT_TRUE(a.ok());
+  ASSERT_TRUE(a.ok()) << a.error;
   EXPECT_FALSE(a.cached);
-  EXPECT_TRUE(std::filesystem::exists(dir + "/failures.jsonl"));
+  EXPECT_EQ(a.analysis(), "analysis");
+  EXPECT_EQ(server.count(), 3);  // only the rating stage asked again
+  EXPECT_EQ(server.requests()[2].has_image, false);
+  std::string log = read_file(dir + "/failures.jsonl");
+  EXPECT_NE(log.find("\"failure\":\"blocked\""), std::string::npos) << log;
 }
 
 TEST(Gemini, BudgetRefusesQueriesPastIt) {
