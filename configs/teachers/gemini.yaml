@@ -6,7 +6,8 @@ teacher:
   base_url: https://generativelanguage.googleapis.com   # or a proxy / gateway
   analysis_model: gemini-2.5-pro      # stage 1, with the image
   rating_model: gemini-2.5-flash      # stage 2, constrained to the labels (text/x.enum)
-  thinking_budget: -1                 # 0 turns thinking off on 2.5 Flash (not on Pro): set it per stage model
+  analysis_thinking_budget: -1        # not sent: 2.5 Pro thinks dynamically (it cannot turn it off)
+  rating_thinking_budget: 0           # 2.5 Flash: no thinking for a one-word answer
   temperature: 0
   max_output_tokens: 2048             # 2.5 models think inside this cap
   concurrency: 4

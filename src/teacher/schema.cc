@@ -70,7 +70,14 @@ ConfigSchema teacher_config_schema() {
                   {"auto", "json_schema", "guided_choice", "structured_outputs", "none"})
       .add_int("teacher.parse_retries", 1, "re-asks of the rating stage when its answer is off-scale")
       .add_string("teacher.safety_threshold", "BLOCK_NONE", "gemini: threshold of the four filters")
-      .add_int("teacher.thinking_budget", -1, "gemini 2.5: thinkingBudget (-1 = not sent)")
+      .add_int("teacher.analysis_thinking_budget", -1,
+               "gemini 2.5: thinkingBudget of the analysis stage (-1 = not sent; 2.5 Pro: >= 128)")
+      .add_int("teacher.rating_thinking_budget", -1,
+               "gemini 2.5: thinkingBudget of the rating stage (-1 = not sent; 0 = off on Flash)")
+      .add_string("teacher.max_tokens_field", "max_tokens",
+                  "openai: name of the output cap field (max_completion_tokens for OpenAI's "
+                  "reasoning models)",
+                  {"max_tokens", "max_completion_tokens"})
       .add_string("teacher.segment_mode", "tile",
                   "multi-frame segments: tile the frames into one image, or rate the last frame",
                   {"tile", "last_frame"})

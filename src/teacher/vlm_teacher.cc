@@ -124,11 +124,14 @@ class VlmTeacher : public Teacher {
     tile_columns_ = static_cast<int>(c.get_int("teacher.tile_columns"));
     wire::GeminiOptions g;
     g.safety_threshold = c.get_string("teacher.safety_threshold");
-    g.thinking_budget = static_cast<int>(c.get_int("teacher.thinking_budget"));
+    analysis_thinking_ = static_cast<int>(c.get_int("teacher.analysis_thinking_budget"));
+    rating_thinking_ = static_cast<int>(c.get_int("teacher.rating_thinking_budget"));
+    const std::string& max_field = c.get_string("teacher.max_tokens_field");
     wire_ = kind_ == "gemini" ? wire::make_gemini_wire(g)
-                              : wire::make_openai_wire(auto_constraint_ ? "json_schema" : mode);
+                              : wire::make_openai_wire(auto_constraint_ ? "json_schema" : mode, max_field);
     generation_ = {{"temperature", temperature_}, {"max_tokens", max_tokens_}, {"constrained", mode},
-                   {"safety", g.safety_threshold}, {"thinking", g.thinking_budget}};
+                   {"safety", g.safety_threshold},
+                   {"thinking", {analysis_thinking_, rating_thinking_}}, {"max_tokens_field", max_field}};
     if (kind_ == "openai") generation_["seed"] = seed_;
     for (const char* k : {"system", "analysis", "rating", "segment_analysis", "segment_rating",
                           "pair_analysis", "pair_rating", "pair_image_1", "pair_image_2"})
@@ -442,6 +445,7 @@ class VlmTeacher : public Teacher {
       return r;
     };
     wire::StageRequest analysis = stage_request(analysis_model_);
+    analysis.thinking_budget = analysis_thinking_;
     for (size_t i = 0; i < q.texts.size(); ++i) {
       if (!q.texts[i].empty()) analysis.parts.push_back({q.texts[i], nullptr});
       if (i < q.images.size()) analysis.parts.push_back({"", &q.images[i]});
@@ -459,6 +463,7 @@ class VlmTeacher : public Teacher {
       at = prompt.find(kAnalysisMarker, at + reply.text.size());
     }
     wire::StageRequest rating = stage_request(rating_model_);
+    rating.thinking_budget = rating_thinking_;
     rating.parts.push_back({prompt, nullptr});
     rating.constraint = q.constraint;
     rating.choices = q.choices;
@@ -622,6 +627,7 @@ class VlmTeacher : public Teacher {
   std::string analysis_model_, rating_model_;
   double temperature_ = 0;
   int max_tokens_ = 1024, seed_ = 0;
+  int analysis_thinking_ = -1, rating_thinking_ = -1;
   int64_t concurrency_ = 1;
   RetryPolicy retry_;
   double timeout_s_ = 120, connect_timeout_s_ = 10;

@@ -28,6 +28,7 @@ struct StageRequest {
   double temperature = 0;
   int max_tokens = 1024;
   int seed = 0;
+  int thinking_budget = -1;  // gemini: < 0 = not sent
   Constraint constraint = Constraint::None;
   std::vector<std::string> choices;  // for OneOf / ListOf
   int list_size = 0;                 // for ListOf
@@ -60,13 +61,14 @@ class WireFormat {
 
 struct GeminiOptions {
   std::string safety_threshold = "BLOCK_NONE";
-  int thinking_budget = -1;  // < 0: not sent
 };
 std::unique_ptr<WireFormat> make_gemini_wire(const GeminiOptions& options);
 
 // constrained_mode: json_schema | guided_choice | structured_outputs (the field set to use when a
 // stage asks for constrained output).
-std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode);
+// max_tokens_field: "max_tokens" or "max_completion_tokens".
+std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode,
+                                             const std::string& max_tokens_field);
 
 // Shared by both formats: the HTTP status classes.
 void classify_status(int status, StageReply& r);

@@ -66,7 +66,7 @@ class GeminiWire : public WireFormat {
                                {"minItems", req.list_size},
                                {"maxItems", req.list_size}};
     }
-    if (opt_.thinking_budget >= 0) gen["thinkingConfig"] = {{"thinkingBudget", opt_.thinking_budget}};
+    if (req.thinking_budget >= 0) gen["thinkingConfig"] = {{"thinkingBudget", req.thinking_budget}};
     b["generationConfig"] = gen;
     json safety = json::array();
     for (const char* c : {"HARM_CATEGORY_HARASSMENT", "HARM_CATEGORY_HATE_SPEECH",

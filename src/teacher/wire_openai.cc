@@ -27,7 +27,8 @@ json rating_schema(const StageRequest& req) {
 
 class OpenAiWire : public WireFormat {
  public:
-  explicit OpenAiWire(std::string mode) : mode_(std::move(mode)) {}
+  OpenAiWire(std::string mode, std::string max_tokens_field)
+      : mode_(std::move(mode)), max_tokens_field_(std::move(max_tokens_field)) {}
 
   std::string path(const std::string& prefix, const std::string&) const override {
     return prefix + "/chat/completions";
@@ -48,7 +49,7 @@ class OpenAiWire : public WireFormat {
     json b = {{"model", req.model},
               {"messages", messages},
               {"temperature", req.temperature},
-              {"max_tokens", req.max_tokens},
+              {max_tokens_field_, req.max_tokens},
               {"seed", req.seed}};
     if (!constrained || req.constraint == Constraint::None) return b;
     if (mode_ == "guided_choice") {
@@ -142,13 +143,14 @@ class OpenAiWire : public WireFormat {
   }
 
  private:
-  std::string mode_;
+  std::string mode_, max_tokens_field_;
 };
 
 }  // namespace
 
-std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode) {
-  return std::make_unique<OpenAiWire>(constrained_mode);
+std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode,
+                                             const std::string& max_tokens_field) {
+  return std::make_unique<OpenAiWire>(constrained_mode, max_tokens_field);
 }
 
 }  // namespace erlvlm::teacher::wire

@@ -63,6 +63,15 @@ TEST(Gemini, RequestBodiesFollowTheTwoStageProtocol) {
   EXPECT_EQ(reqs[1].body["generationConfig"]["responseMimeType"], "text/x.enum");
   EXPECT_EQ(reqs[1].body["generationConfig"]["responseSchema"]["enum"],
             json::array({"Bad", "Average", "Good"}));
+  EXPECT_FALSE(reqs[1].body["generationConfig"].contains("thinkingConfig"));
+}
+
+TEST(Gemini, ThinkingBudgetPerStage) {
+  FakeVlm server(two_stage("Good"));
+  make_teacher(fast_config("gemini", server.url(), {"teacher.rating_thinking_budget=0"}))->rate({one_frame()});
+  auto reqs = server.requests();
+  EXPECT_FALSE(reqs[0].body["generationConfig"].contains("thinkingConfig"));
+  EXPECT_EQ(reqs[1].body["generationConfig"]["thinkingConfig"]["thinkingBudget"], 0);
 }
 
 TEST(Gemini, RetriesA429HonouringRetryInfo) {

@@ -47,6 +47,11 @@ TEST(OpenAi, RequestBodiesAndParsing) {
   EXPECT_EQ(rf["type"], "json_schema");
   EXPECT_EQ(rf["json_schema"]["schema"]["properties"]["rating"]["enum"], json::array({"Bad", "Average", "Good"}));
   EXPECT_EQ(a.input_tokens, 500);
+  FakeVlm reasoning(answers("Good"));
+  make_teacher(fast_config("openai", reasoning.url(), {"teacher.max_tokens_field=max_completion_tokens"}))
+      ->rate({one_frame()});
+  EXPECT_EQ(reasoning.requests()[0].body["max_completion_tokens"], 1024);
+  EXPECT_FALSE(reasoning.requests()[0].body.contains("max_tokens"));
 }
 
 TEST(OpenAi, BaseUrlWithoutPathGetsV1AndNoKeyMeansNoAuthHeader) {
