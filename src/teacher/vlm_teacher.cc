@@ -489,7 +489,8 @@ class VlmTeacher : public Teacher {
   }
 
   // One stage with retries; appends its record to r.stages.
-  wire::StageReply call_stage(Worker& w, const wire::StageRequest& req, const std::string& name, QueryResult& r) {
+  wire::StageReply call_stage(Worker& w, wire::StageRequest req, const std::string& name, QueryResult& r) {
+    bool raised = false;  // a cut-off answer is asked once more with twice the token cap
     StageRecord rec;
     rec.name = name;
     rec.model = req.model;
@@ -545,6 +546,11 @@ class VlmTeacher : public Teacher {
       rec.output_tokens += reply.output_tokens;
       rec.text = reply.text;
       if (reply.failure == Failure::None) break;
+      if (reply.failure == Failure::Truncated && !raised) {
+        raised = true;
+        req.max_tokens *= 2;
+        continue;
+      }
       if (reply.constraint_rejected && auto_constraint_ && constrained) {
         constrained_ = false;  // this server does not take the constrained-output fields
         --attempt;

@@ -192,6 +192,16 @@ TEST(Gemini, EmptyAndTruncatedAnswersAreFailures) {
   EXPECT_EQ(make_teacher(fast_config("gemini", empty.url()))->rate({one_frame()})[0].failure, Failure::Empty);
   FakeVlm cut([](const Recorded&, int) { return gemini_text("", "MAX_TOKENS"); });
   EXPECT_EQ(make_teacher(fast_config("gemini", cut.url()))->rate({one_frame()})[0].failure, Failure::Truncated);
+  EXPECT_EQ(cut.count(), 2);  // asked once more with twice the cap
+  EXPECT_EQ(cut.requests()[1].body["generationConfig"]["maxOutputTokens"], 2048);
+  // A model that needs the larger cap gets it once.
+  FakeVlm thinker([](const Recorded& r, int) {
+    if (r.body["generationConfig"]["maxOutputTokens"] == 1024) return gemini_text("", "MAX_TOKENS");
+    return r.has_image ? gemini_text("analysis") : gemini_text("Good");
+  });
+  auto a = make_teacher(fast_config("gemini", thinker.url()))->rate({one_frame()})[0];
+  EXPECT_TRUE(a.ok()) << a.error;
+  EXPECT_EQ(thinker.count(), 4);
 }
 
 TEST(Gemini, AnAnswerOutsideTheScaleIsReaskedThenFailed) {
