@@ -420,9 +420,19 @@ class VlmTeacher : public Teacher {
     }
     if (store_) {
       if (auto e = store_->get(r.key)) {
-        std::lock_guard<std::mutex> lock(stats_mutex_);
-        ++stats_.cache_hits;
-        return from_store(*e);
+        try {
+          QueryResult hit = from_store(*e);
+          const int lo = q.type == "rating" ? 0 : -1, hi = q.type == "rating" ? num_ratings() - 1 : 1;
+          bool valid = !hit.values.empty();
+          for (int v : hit.values) valid = valid && v >= lo && v <= hi;
+          if (valid) {
+            std::lock_guard<std::mutex> lock(stats_mutex_);
+            ++stats_.cache_hits;
+            return hit;
+          }
+        } catch (const json::exception&) {
+          // An entry of another shape (hand-edited, older format): ask again and overwrite it.
+        }
       }
     }
     if (!budget_.try_take()) {
