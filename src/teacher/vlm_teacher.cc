@@ -538,7 +538,9 @@ class VlmTeacher : public Teacher {
         reply.failure = timeout ? Failure::Timeout : Failure::Transport;
         reply.retryable = true;
         reply.error = base_.scheme_host_port + ": " + httplib::to_string(err) +
-                      (timeout ? " (no answer within teacher.timeout_s=" + std::to_string(timeout_s_) + ")" : "");
+                      (timeout ? " (no answer within teacher.timeout_s=" + std::to_string(timeout_s_) + ")"
+                       : err == httplib::Error::Connection ? " (cannot connect: is the server running, is teacher.base_url right?)"
+                                                           : "");
         w.client = make_client();  // a fresh connection after a transport failure
       } else {
         status = res->status;
