@@ -9,6 +9,7 @@
 
 #include "commands.h"
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/progress.h"
 #include "erlvlm/teacher/consistency.h"
 #include "erlvlm/teacher/store.h"
 #include "erlvlm/teacher/teacher.h"
@@ -75,6 +76,8 @@ void register_teacher_commands(CLI::App& app) {
       auto t = teacher::make_teacher(config);  // a missing key or bad setting fails here, first
       std::vector<teacher::Segment> segments;
       for (const auto& path : *images) segments.push_back({{load_image(path)}, {}, {}, {}, {}});
+      Progress progress("rate", static_cast<int64_t>(segments.size()), segments.size() > 1);
+      t->set_progress([&](size_t done, size_t) { progress.update(static_cast<int64_t>(done)); });
       auto answers = t->rate(segments);
       int failed = 0;
       for (size_t i = 0; i < answers.size(); ++i) {
@@ -90,6 +93,7 @@ void register_teacher_commands(CLI::App& app) {
         }
         std::cout << j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
       }
+      progress.finish(std::to_string(answers.size() - failed) + " rated, " + std::to_string(failed) + " failed");
       std::cout.flush();
       print_failure_summary(t->stats());
       if (failed) throw CLI::RuntimeError(1);
@@ -121,7 +125,14 @@ void register_teacher_commands(CLI::App& app) {
         throw Error("consistency needs a task description: --description \"...\" (or task_description)");
       auto traj = teacher::load_recording(recording, episode, stride);
       auto t = teacher::make_teacher(config);
+      Progress progress("consistency", static_cast<int64_t>(traj.frames.size()) * trials);
+      int64_t base = 0;
+      t->set_progress([&](size_t done, size_t total) {
+        progress.update(base + static_cast<int64_t>(done));
+        if (done == total) base += static_cast<int64_t>(total);
+      });
       auto result = teacher::check_consistency(*t, traj, trials);
+      progress.finish();
       std::string title = (task.empty() ? std::filesystem::path(recording).filename().string() : task) + " | " + t->name() + " | n=" +
                           std::to_string(t->num_ratings());
       teacher::write_consistency_report(result, t->labels(), title, out);

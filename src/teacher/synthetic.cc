@@ -109,6 +109,7 @@ class SyntheticTeacher : public Teacher {
       for (size_t f = frames > 1 ? 1 : 0; f < frames; ++f) ratings.push_back(noisy(true_class(s, f)));
       set(a, ratings);
     }
+    if (progress_ && !segments.empty()) progress_(segments.size(), segments.size());
     return out;
   }
 

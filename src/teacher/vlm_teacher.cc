@@ -623,11 +623,19 @@ class VlmTeacher : public Teacher {
     int threads = static_cast<int>(std::min<size_t>(concurrency_, n));
     if (clients_.size() < static_cast<size_t>(threads)) clients_.resize(threads);
     std::atomic<size_t> next{0};
+    size_t done = 0;
+    std::mutex progress_mutex;
     auto loop = [&](int index) {
       Worker w;
       w.client = clients_[index] ? std::move(clients_[index]) : make_client();
       w.rng.seed(static_cast<uint64_t>(seed_) * 7919 + (calls_ << 8) + index + 1);
-      for (size_t i; (i = next++) < n;) job(w, i);
+      for (size_t i; (i = next++) < n;) {
+        job(w, i);
+        if (progress_) {
+          std::lock_guard<std::mutex> lock(progress_mutex);
+          progress_(++done, n);
+        }
+      }
       clients_[index] = std::move(w.client);
     };
     ++calls_;

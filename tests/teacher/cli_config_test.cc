@@ -56,6 +56,19 @@ Run run(const std::string& args) {
   return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
 }
 
+// The first line of the output that is a JSON object (progress lines go to stderr, merged here).
+nlohmann::json first_json(const std::string& out) {
+  size_t start = 0;
+  while (start < out.size()) {
+    size_t eol = out.find('\n', start);
+    if (eol == std::string::npos) eol = out.size();
+    if (out[start] == '{') return nlohmann::json::parse(out.substr(start, eol - start));
+    start = eol + 1;
+  }
+  ADD_FAILURE() << "no JSON line in: " << out;
+  return nlohmann::json::object();
+}
+
 bool have_cli() { return fs::exists(std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm"); }
 
 TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
@@ -71,7 +84,7 @@ TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
                        " --task \"The drawer is opened.\" ";
   auto ok = run("rate " + common + dir + "/good.png");
   EXPECT_EQ(ok.rc, 0) << ok.out;
-  auto j = nlohmann::json::parse(ok.out.substr(0, ok.out.find('\n')));
+  auto j = first_json(ok.out);
   EXPECT_EQ(j["rating"], 2);
   EXPECT_EQ(j["label"], "Good");
   EXPECT_EQ(j["analysis"], "The drawer is open.");
@@ -88,7 +101,7 @@ TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
                  " --model m --set teacher.api_key_env=ERLVLM_TEST_KEY --set teacher.max_retries=0 --task x " +
                  dir + "/good.png");
   EXPECT_EQ(bad.rc, 1) << bad.out;
-  auto line = nlohmann::json::parse(bad.out.substr(0, bad.out.find('\n')));
+  auto line = first_json(bad.out);
   EXPECT_TRUE(line["rating"].is_null());
   EXPECT_NE(line["error"].get<std::string>().find("server_error"), std::string::npos);
   for (const auto& r : {ok, again, cached, bad}) EXPECT_EQ(r.out.find(kSecret), std::string::npos);
@@ -124,7 +137,7 @@ TEST(Cli, ConsistencyFromARecording) {
   auto r = run("consistency --teacher synthetic --task drawer-open --recording " + dir + "/rec --trials 3 --out " +
                dir + "/out");
   ASSERT_EQ(r.rc, 0) << r.out;
-  auto j = nlohmann::json::parse(r.out.substr(0, r.out.find('\n')));
+  auto j = first_json(r.out);
   EXPECT_EQ(j["steps"], 6);
   EXPECT_DOUBLE_EQ(j["mean_agreement"].get<double>(), 1.0);
   EXPECT_TRUE(fs::exists(dir + "/out/consistency.png"));

@@ -9,6 +9,7 @@
 // A failure is never a rating: an answer either carries a rating or a typed failure, and a failed
 // segment must not enter the rating dataset.
 #include <cstdint>
+#include <functional>
 #include <map>
 #include <memory>
 #include <optional>
@@ -113,6 +114,10 @@ class Teacher {
   virtual TeacherStats stats() const = 0;
   // A resumed run restores the number of queries already spent against teacher.budget.
   virtual void restore_budget_used(int64_t used) { (void)used; }
+  // Called after each answer of a rate/compare call with (answers done, total); from worker
+  // threads, one at a time. For progress lines; keep it cheap.
+  using ProgressFn = std::function<void(size_t done, size_t total)>;
+  void set_progress(ProgressFn fn) { progress_ = std::move(fn); }
   const std::vector<std::string>& labels() const { return labels_; }
   int num_ratings() const { return static_cast<int>(labels_.size()); }
   const std::string& task_description() const { return task_; }
@@ -120,6 +125,7 @@ class Teacher {
  protected:
   std::vector<std::string> labels_;
   std::string task_;
+  ProgressFn progress_;
 };
 
 // Every key a teacher reads: teacher.* plus the shared num_ratings, rating_labels and
