@@ -228,6 +228,24 @@ TEST(Gemini, RotatesKeysAndDropsARefusedOne) {
   EXPECT_EQ(used_a, 1);  // disabled after its first 403
 }
 
+TEST(Gemini, A429CoolsItsKeyDownAndAnotherKeyGoesOnAtOnce) {
+  setenv("ERLVLM_TEST_KEYS2", "key-A,key-B", 1);
+  std::atomic<int> a_calls{0};
+  FakeVlm server([&](const Recorded& r, int) {
+    if (r.headers.at("x-goog-api-key") == "key-A" && a_calls++ == 0)
+      return gemini_error(429, "RESOURCE_EXHAUSTED", "quota", "2s", "GenerateRequestsPerMinute");
+    return r.has_image ? gemini_text("analysis") : gemini_text("Good");
+  });
+  auto t = make_teacher(fast_config("gemini", server.url(), {"teacher.api_key_env=ERLVLM_TEST_KEYS2"}));
+  auto start = std::chrono::steady_clock::now();
+  auto a = t->rate({one_frame()})[0];
+  ASSERT_TRUE(a.ok()) << a.error;
+  EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
+  auto reqs = server.requests();
+  EXPECT_EQ(reqs[0].headers.at("x-goog-api-key"), "key-A");
+  EXPECT_EQ(reqs[1].headers.at("x-goog-api-key"), "key-B");  // the retry did not wait 2 s for A
+}
+
 TEST(Gemini, APerDayQuotaDisablesTheKeyAndFailsWhenNoneIsLeft) {
   FakeVlm server([](const Recorded&, int) {
     return gemini_error(429, "RESOURCE_EXHAUSTED", "quota", "10s", "GenerateRequestsPerDayPerProjectPerModel");
