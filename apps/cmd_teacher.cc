@@ -146,16 +146,18 @@ void register_teacher_commands(CLI::App& app) {
     });
   }
   {
-    auto args = std::make_shared<std::tuple<std::string, std::string, std::string, bool>>("", "", "", false);
+    auto args = std::make_shared<std::tuple<std::string, std::string, std::string, bool, int>>("", "", "", false, 0);
     auto* cmd = app.add_subcommand("export-ratings", "write a teacher answer store as a rating dataset");
     cmd->add_option("--store", std::get<0>(*args), "answer store folder (teacher.cache_dir)")->required();
     cmd->add_option("--out", std::get<1>(*args), "rating dataset folder to write")->required();
     cmd->add_option("--task", std::get<2>(*args), "only entries of this task description");
     cmd->add_flag("--overwrite", std::get<3>(*args), "replace an existing ratings.jsonl");
+    cmd->add_option("--frames", std::get<4>(*args), "only segments of this many frames (a dataset has one length)");
     cmd->callback([args] {
       teacher::ExportOptions o;
       o.task = std::get<2>(*args);
       o.overwrite = std::get<3>(*args);
+      o.frames = std::get<4>(*args);
       auto s = teacher::export_dataset(std::get<0>(*args), std::get<1>(*args), o);
       std::cout << nlohmann::json({{"entries", s.entries}, {"ratings", s.ratings}, {"skipped", s.skipped}}).dump()
                 << std::endl;

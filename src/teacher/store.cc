@@ -118,6 +118,7 @@ ExportSummary export_dataset(const std::string& store_dir, const std::string& ou
   std::string task;
   nlohmann::json labels;
   std::string lines;
+  std::set<size_t> lengths;  // frames per line: the dataset needs one length
   int image_index = 0;
   std::map<std::string, std::string> written;  // image hash -> relative path
   auto image_path = [&](const std::string& hash) {
@@ -150,7 +151,15 @@ ExportSummary export_dataset(const std::string& store_dir, const std::string& ou
     const auto& frames = (*e)["frames"];
     const auto& actions = e->value("actions", nlohmann::json::array());
     const auto& per_transition = e->value("transition_ratings", nlohmann::json::array());
-    auto emit = [&](nlohmann::json frame_list, nlohmann::json action_list, int rating) {
+    // frame_hashes -> one line, if it has the wanted number of frames.
+    auto emit = [&](const std::vector<std::string>& frame_hashes, nlohmann::json action_list, int rating) {
+      if (options.frames > 0 && static_cast<int>(frame_hashes.size()) != options.frames) {
+        ++summary.other_length;
+        return;
+      }
+      lengths.insert(frame_hashes.size());
+      nlohmann::json frame_list = nlohmann::json::array();
+      for (const auto& h : frame_hashes) frame_list.push_back(image_path(h));
       nlohmann::json line;
       line["frames"] = std::move(frame_list);
       line["rating"] = rating;
@@ -164,15 +173,18 @@ ExportSummary export_dataset(const std::string& store_dir, const std::string& ou
       for (size_t i = 0; i < per_transition.size(); ++i) {
         nlohmann::json acts = nlohmann::json::array();
         if (i < actions.size()) acts.push_back(actions[i]);
-        emit({image_path(frames[i]), image_path(frames[i + 1])}, acts,
+        emit({frames[i].get<std::string>(), frames[i + 1].get<std::string>()}, acts,
              per_transition[i].get<int>());
       }
     } else {
-      nlohmann::json paths = nlohmann::json::array();
-      for (const auto& f : frames) paths.push_back(image_path(f));
-      emit(paths, actions, (*e)["rating"].get<int>());
+      emit(frames.get<std::vector<std::string>>(), actions, (*e)["rating"].get<int>());
     }
   }
+  if (lengths.size() > 1)
+    throw Error("answer store " + store_dir + " holds segments of " + std::to_string(*lengths.begin()) + " and " +
+                std::to_string(*lengths.rbegin()) +
+                " frames; a rating dataset has one length: export with frames=N (--frames N)");
+  if (summary.ratings == 0) throw Error("answer store " + store_dir + ": no ratings to export");
   write_file_atomic((fs::path(out_dir) / "ratings.jsonl").string(), lines);
   std::string yaml = "num_ratings: " + std::to_string(labels.is_array() ? labels.size() : 0) +
                      "\nrating_labels: [";

@@ -212,9 +212,20 @@ TEST(Store, ExportsTheRatingDatasetFormat) {
   multi.actions = {"open", "pull"};
   auto a = t->rate({one_frame(1), one_frame(2), multi});
   for (const auto& x : a) ASSERT_TRUE(x.ok()) << x.error;
-  auto summary = export_dataset(store, out);
+  // One frame per line and two per line cannot share a dataset: choose.
+  EXPECT_THROW(export_dataset(store, out), Error);
+  ExportOptions singles;
+  singles.frames = 1;
+  singles.overwrite = true;
+  auto s1 = export_dataset(store, out + "_singles", singles);
+  EXPECT_EQ(s1.ratings, 2);
+  EXPECT_EQ(s1.other_length, 2);
+  ExportOptions pairs;
+  pairs.frames = 2;
+  pairs.overwrite = true;
+  auto summary = export_dataset(store, out, pairs);
   EXPECT_EQ(summary.entries, 3);
-  EXPECT_EQ(summary.ratings, 4);  // two single frames + one line per transition
+  EXPECT_EQ(summary.ratings, 2);  // one line per transition of the multi-frame segment
   std::ifstream in(out + "/ratings.jsonl");
   std::string line;
   int lines = 0, with_actions = 0;
@@ -234,13 +245,14 @@ TEST(Store, ExportsTheRatingDatasetFormat) {
       EXPECT_EQ(j["frames"].size(), 2u);
     }
   }
-  EXPECT_EQ(lines, 4);
+  EXPECT_EQ(lines, 2);
   EXPECT_EQ(with_actions, 2);
   std::string yaml = read_file(out + "/dataset.yaml");
   EXPECT_NE(yaml.find("num_ratings: 3"), std::string::npos);
   EXPECT_NE(yaml.find("rating_labels: [\"Bad\", \"Average\", \"Good\"]"), std::string::npos);
   EXPECT_NE(yaml.find("task_description: \"The drawer is opened.\""), std::string::npos);
-  EXPECT_THROW(export_dataset(store, out), Error);  // no silent overwrite
+  pairs.overwrite = false;
+  EXPECT_THROW(export_dataset(store, out, pairs), Error);  // no silent overwrite
 }
 
 // A recording in the env module's format: DIR/episode_000/frame_0000.png, DIR/index.jsonl.

@@ -46,16 +46,21 @@ class AnswerStore {
 
 struct ExportOptions {
   std::string task;  // only entries for this task description ("" = all; they must agree)
+  int frames = 0;    // only lines of this many frames (0 = all; they must agree, as the reward
+                     // module's loader requires one segment length)
   bool overwrite = false;
 };
 struct ExportSummary {
   int entries = 0;   // store entries read
   int ratings = 0;   // lines written (a multi-frame entry gives one line per transition)
   int skipped = 0;   // entries of another task
+  int other_length = 0;  // lines left out by ExportOptions::frames
 };
 // Writes the foundation's rating-dataset folder: out/ratings.jsonl, out/images/*.png and
 // out/dataset.yaml (num_ratings, rating_labels, task_description). A multi-frame entry rated per
 // transition becomes one line per transition, with that transition's two frames and action.
+// Throws Error when the lines would not share one length (choose one with `frames`) or there is
+// nothing to export.
 ExportSummary export_dataset(const std::string& store_dir, const std::string& out_dir,
                              const ExportOptions& options = {});
 
