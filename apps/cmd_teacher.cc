@@ -10,6 +10,7 @@
 #include "commands.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/progress.h"
+#include "erlvlm/env/rollout.h"
 #include "erlvlm/teacher/consistency.h"
 #include "erlvlm/teacher/store.h"
 #include "erlvlm/teacher/teacher.h"
@@ -106,7 +107,7 @@ void register_teacher_commands(CLI::App& app) {
     auto* cmd = app.add_subcommand(
         "consistency", "rate an expert trajectory repeatedly: per-step agreement and accuracy (appendix F)");
     flags->add_to(cmd);
-    cmd->add_option("--task", std::get<0>(*opt), "task name (title of the report)");
+    cmd->add_option("--task", std::get<0>(*opt), "env task whose expert is recorded and rated (also the report title)");
     cmd->add_option("--description", flags->description, "task description (config task_description)");
     cmd->add_option("--recording", std::get<1>(*opt), "an env rollout recording (index.jsonl + frames)");
     cmd->add_option("--out", std::get<2>(*opt), "report folder")->capture_default_str();
@@ -116,9 +117,19 @@ void register_teacher_commands(CLI::App& app) {
     cmd->add_flag("--use-cache", std::get<6>(*opt), "answer from the store (off: each trial asks again)");
     cmd->callback([flags, opt] {
       auto& [task, recording, out, episode, stride, trials, use_cache] = *opt;
-      if (recording.empty())
-        throw Error("consistency needs --recording DIR (record the expert with `erlvlm env rollout --record DIR`)");
       if (trials < 1) throw Error("--trials must be at least 1");
+      if (recording.empty()) {
+        // Run the task's scripted expert once and record it (the paper's setting).
+        if (task.empty()) throw Error("consistency needs --task TASK (runs the expert) or --recording DIR");
+        Config env_config = Config::resolve(env::env_config_schema(), {}, {"task=" + task});
+        auto environment = env::make_env(env_config);
+        env::RolloutOptions rollout;
+        rollout.episodes = 1;
+        rollout.record_dir = (std::filesystem::path(out) / "expert_recording").string();
+        std::filesystem::remove_all(rollout.record_dir);
+        env::run_rollouts(*environment, rollout);
+        recording = rollout.record_dir;
+      }
       Config config = flags->resolve();
       if (!use_cache) config.set("teacher.cache_dir", "\"\"", "consistency (each trial asks again)");
       if (config.get_string("task_description").empty() && config.get_string("teacher.kind") != "synthetic")

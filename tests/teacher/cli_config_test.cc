@@ -143,5 +143,19 @@ TEST(Cli, ConsistencyFromARecording) {
   EXPECT_TRUE(fs::exists(dir + "/out/consistency.png"));
 }
 
+TEST(Cli, ConsistencyRunsTheTasksExpertWithoutARecording) {
+  if (!have_cli()) GTEST_SKIP() << "erlvlm not built";
+  std::string dir = temp_dir("cli_consistency_expert");
+  auto r = run("consistency --teacher synthetic --task drawer-open --trials 2 --stride 50 --out " + dir +
+               "/out --set teacher.accuracy=1");
+  if (r.rc != 0 && r.out.find("EGL") != std::string::npos) GTEST_SKIP() << "no EGL: " << r.out;
+  ASSERT_EQ(r.rc, 0) << r.out;
+  auto j = first_json(r.out);
+  EXPECT_EQ(j["steps"], 10);  // every 50th of the expert episode's 500 steps
+  EXPECT_DOUBLE_EQ(j["mean_agreement"].get<double>(), 1.0);  // a noiseless teacher agrees with itself
+  EXPECT_TRUE(fs::exists(dir + "/out/expert_recording/index.jsonl"));
+  EXPECT_TRUE(fs::exists(dir + "/out/consistency.png"));
+}
+
 }  // namespace
 }  // namespace erlvlm::teacher
