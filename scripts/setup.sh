@@ -25,7 +25,8 @@ if [ ${#missing[@]} -gt 0 ]; then
   [ "$(id -u)" -ne 0 ] && SUDO="sudo"
   echo "setup: installing ${missing[*]}"
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}"
+  # Recommends stay on: gnuplot needs its fonts, Mesa its drivers.
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq "${missing[@]}"
 fi
 # Debian's libtorch links libblas.so.3: make sure the alternative points at OpenBLAS (pthread).
 blas=/usr/lib/x86_64-linux-gnu/openblas-pthread/libblas.so.3
