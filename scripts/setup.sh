@@ -9,7 +9,7 @@ PACKAGES=(
   libtorch-dev libopenblas0-pthread          # tensors/autograd; OpenBLAS (without it: reference BLAS, ~8x slower)
   libmujoco-dev libqhull-dev                  # physics (find_package(mujoco) needs qhull's headers)
   libegl-dev libegl-mesa0 libgl1-mesa-dri libgl-dev  # headless EGL rendering (Mesa here, NVIDIA on a GPU box)
-  libcpp-httplib-dev libssl-dev               # VLM HTTP(S) clients and the tests' local servers
+  libcpp-httplib-dev libssl-dev openssl       # VLM HTTP(S) clients and the tests' local (TLS) servers
   nlohmann-json3-dev libyaml-cpp-dev libcli11-dev libfmt-dev libspdlog-dev
   libstb-dev                                  # PNG/JPEG decode and encode
   libgtest-dev libgmock-dev libbenchmark-dev  # tests and benchmarks
