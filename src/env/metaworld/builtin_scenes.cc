@@ -1,6 +1,7 @@
 // The built-in scenes, written for this project. Names, joint placements, inertias, contact
 // parameters and start poses follow MetaWorld's Sawyer scenes (measured from the compiled
-// models); meshes are replaced by boxes, capsules and spheres, textures by builtin ones.
+// models; MetaWorld is MIT-licensed, see shared/metaworld/LICENSE-metaworld); meshes are
+// replaced by boxes, capsules and spheres, textures by builtin ones.
 // The robot is invisible, as in ERL-VLM's images, so it has collision geometry only.
 #include "builtin_scenes.h"
 
