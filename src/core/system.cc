@@ -17,6 +17,11 @@ void keep_freed_memory_for_reuse() {
   mallopt(M_MMAP_MAX, 0);
   mallopt(M_TRIM_THRESHOLD, -1);  // -1 as size_t: never trim
   mallopt(M_TOP_PAD, 64 << 20);
+  // One arena for every thread: a thread's own arena lives in mmap'd 64 MB heaps that glibc
+  // unmaps when they empty, so threads allocating large tensors (the reward model's per-core
+  // helpers, run_per_core) page-fault them afresh every time (measured with a thread per call:
+  // 1.5 M faults, 12 s of system time in a 30 s benchmark).
+  mallopt(M_ARENA_MAX, 1);
 }
 
 void write_file_atomic(const std::string& path, const std::string& text) {

@@ -1,9 +1,14 @@
 #include "erlvlm/reward/ensemble.h"
 
 #include <dlfcn.h>
+#include <ATen/ThreadLocalState.h>
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
+#include <condition_variable>
+#include <memory>
+#include <mutex>
+#include <exception>
 #include <filesystem>
 #include <thread>
 
@@ -14,6 +19,13 @@ namespace erlvlm::reward {
 namespace fs = std::filesystem;
 
 namespace {
+// OpenMP's per-thread thread count (libgomp is loaded by libtorch; looked up, not linked).
+void set_omp_threads(int n) {
+  using SetThreads = void (*)(int);
+  static auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "omp_set_num_threads"));
+  if (fn) fn(n);
+}
+
 int64_t conv_out(int64_t size, int64_t kernel, int64_t stride) {
   return size < kernel ? 0 : (size - kernel) / stride + 1;
 }
@@ -100,13 +112,21 @@ void RewardEnsemble::train_mode(bool on) {
   for (auto& m : modules_) m->train(on);
 }
 
-torch::Tensor RewardEnsemble::to_input(const torch::Tensor& frames) {
+torch::Tensor RewardEnsemble::to_input(const torch::Tensor& frames, bool convert) {
   if (frames.scalar_type() != torch::kUInt8) return frames.to(torch::kFloat32);
   // Reuse one float buffer: fresh pages cost more than the conversion itself on this VM.
   if (!input_buffer_.defined() || input_buffer_.sizes() != frames.sizes())
     input_buffer_ = torch::empty(frames.sizes(), torch::kFloat32);
-  input_buffer_.copy_(frames).mul_(1.0 / 255.0);
+  if (convert) convert_input(frames, input_buffer_);
   return input_buffer_;
+}
+
+void RewardEnsemble::convert_input(const torch::Tensor& frames, torch::Tensor& into) {
+  if (frames.scalar_type() != torch::kUInt8) {
+    into.copy_(frames);
+    return;
+  }
+  into.copy_(frames).mul_(1.0 / 255.0);
 }
 
 torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
@@ -124,8 +144,27 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
   auto out = torch::empty({size(), n}, torch::kFloat32);
   for (int64_t start = 0; start < n; start += batch) {
     int64_t end = std::min(n, start + batch);
-    auto x = to_input(frames.slice(0, start, end));
-    for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
+    const bool cores = spec_.kind == NetKind::Cnn && torch::get_num_threads() >= 2;
+    if (cores && end - start >= 2) {
+      // One half of the chunk per core, every member on each half.
+      auto x = to_input(frames.slice(0, start, end), /*convert=*/false);
+      const int64_t mid = (end - start) / 2;
+      run_per_core(2, [&](int64_t k) {
+        const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
+        auto part = x.slice(0, lo, hi);
+        convert_input(frames.slice(0, start + lo, start + hi), part);
+        for (int64_t m = 0; m < size(); ++m)
+          out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
+      });
+    } else {
+      // A single image runs fastest on one core: 1.45 ms for the 3 members here, against
+      // 1.6 ms on two OpenMP threads and 2.0 ms with the members spread over the cores.
+      const int before = torch::get_num_threads();
+      if (cores) set_omp_threads(1);
+      auto x = to_input(frames.slice(0, start, end));
+      for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
+      if (cores) set_omp_threads(before);
+    }
   }
   return out;
 }
@@ -202,6 +241,97 @@ void set_compute_threads(int threads, int blas_threads) {
   using SetThreads = void (*)(int);
   if (auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
     fn(blas_threads);
+}
+
+
+namespace {
+// Persistent helper threads for run_per_core: a fresh std::thread per call cost ~20 ms (its
+// oneDNN scratchpad and OpenMP state are per thread, allocated and faulted in anew).
+class CoreWorkers {
+ public:
+  static CoreWorkers& instance() {
+    static CoreWorkers* workers = new CoreWorkers;  // never destroyed: threads outlive main
+    return *workers;
+  }
+  // Runs job(w) for w = 1..helpers on the helper threads; returns when all are done.
+  void start(int64_t helpers, const std::function<void(int64_t)>* job) {
+    std::unique_lock<std::mutex> lock(mutex_);
+    while (static_cast<int64_t>(threads_.size()) < helpers) {
+      const int64_t w = static_cast<int64_t>(threads_.size()) + 1;
+      threads_.emplace_back([this, w] { loop(w); });
+    }
+    job_ = job;
+    helpers_ = helpers;
+    pending_ = helpers;
+    ++generation_;
+    wake_.notify_all();
+  }
+  void wait() {
+    std::unique_lock<std::mutex> lock(mutex_);
+    done_.wait(lock, [&] { return pending_ == 0; });
+    job_ = nullptr;
+  }
+
+ private:
+  void loop(int64_t w) {
+    torch::get_num_threads();  // libtorch's lazy per-thread init first, or it overrides ours
+    set_omp_threads(1);
+    uint64_t seen = 0;
+    std::unique_lock<std::mutex> lock(mutex_);
+    for (;;) {
+      wake_.wait(lock, [&] { return generation_ != seen; });
+      seen = generation_;
+      if (w > helpers_) continue;
+      const auto* job = job_;
+      lock.unlock();
+      (*job)(w);
+      lock.lock();
+      if (--pending_ == 0) done_.notify_all();
+    }
+  }
+  std::mutex mutex_;
+  std::condition_variable wake_, done_;
+  std::vector<std::thread> threads_;
+  const std::function<void(int64_t)>* job_ = nullptr;
+  int64_t helpers_ = 0, pending_ = 0;
+  uint64_t generation_ = 0;
+};
+thread_local bool in_run_per_core = false;
+}  // namespace
+
+void run_per_core(int64_t tasks, const std::function<void(int64_t)>& task) {
+  const int64_t workers =
+      in_run_per_core ? 1 : std::min<int64_t>(tasks, torch::get_num_threads());
+  if (workers <= 1) {
+    for (int64_t t = 0; t < tasks; ++t) task(t);
+    return;
+  }
+  static std::mutex one_caller;  // the helpers serve one call at a time
+  std::lock_guard<std::mutex> caller(one_caller);
+  std::vector<std::exception_ptr> errors(workers);
+  // The caller's thread-local state (grad mode, inference mode, ...) travels to the helpers.
+  const at::ThreadLocalState state;
+  const std::function<void(int64_t)> work = [&](int64_t w) {
+    const bool helper = w > 0;
+    std::unique_ptr<at::ThreadLocalStateGuard> guard;
+    if (helper) guard = std::make_unique<at::ThreadLocalStateGuard>(state);
+    in_run_per_core = true;
+    try {
+      for (int64_t t = w; t < tasks; t += workers) task(t);
+    } catch (...) {
+      errors[w] = std::current_exception();
+    }
+    in_run_per_core = false;
+  };
+  auto& helpers = CoreWorkers::instance();
+  helpers.start(workers - 1, &work);
+  const int before = torch::get_num_threads();
+  set_omp_threads(1);
+  work(0);
+  set_omp_threads(before);
+  helpers.wait();
+  for (auto& e : errors)
+    if (e) std::rethrow_exception(e);
 }
 
 }  // namespace erlvlm::reward

@@ -42,13 +42,37 @@ double RewardTrainer::step(const RatedSegments& data,
       batch_weights[j] = weights.empty() ? 1.0f : static_cast<float>(weights[batch_labels[j]]);
     }
     auto labels = torch::tensor(batch_labels, torch::kInt64);
-    auto returns = segment_returns(m, data.frames, idx);
+    // With 2+ compute threads the CNN's batch is split in halves, one per core (each half's
+    // forward and backward on its own thread with one OpenMP thread): the loss couples the
+    // whole batch (return normalisation), so it is computed on the joined returns, and its
+    // gradient with respect to each half's returns is sent back down that half's graph.
+    // The same maths; the parameter gradients are summed in another order.
+    const bool split = ensemble_.spec().kind == NetKind::Cnn && idx.size() >= 2 &&
+                       torch::get_num_threads() >= 2;
+    torch::Tensor returns;
+    std::vector<torch::Tensor> half_returns, half_leaves;
+    if (split) {
+      const size_t mid = idx.size() / 2;
+      const std::vector<int64_t> halves[2] = {std::vector<int64_t>(idx.begin(), idx.begin() + mid),
+                                              std::vector<int64_t>(idx.begin() + mid, idx.end())};
+      half_returns.resize(2);
+      run_per_core(2, [&](int64_t k) { half_returns[k] = segment_returns(m, data.frames, halves[k]); });
+      for (auto& r : half_returns) half_leaves.push_back(r.detach().requires_grad_());
+      returns = torch::cat(half_leaves);
+    } else {
+      returns = segment_returns(m, data.frames, idx);
+    }
     auto logits = rating_logits(returns, labels, n, settings_.softmax_temp);
     torch::Tensor w;
     if (!weights.empty()) w = torch::tensor(batch_weights, torch::kFloat32);
     auto loss = rating_loss(logits, labels, settings_.loss, settings_.label_smoothing, w);
     // Backward member by member: the gradient of the summed loss, at a third of the memory.
-    loss.backward();
+    if (split) {
+      auto grads = torch::autograd::grad({loss}, half_leaves);
+      run_per_core(2, [&](int64_t k) { half_returns[k].backward(grads[k]); });
+    } else {
+      loss.backward();
+    }
     total += loss.item<double>();
     if (stats) {
       auto predicted = logits.argmax(1);

@@ -7,6 +7,7 @@
 // The ensemble's reward is the mean of its members.
 #include <torch/torch.h>
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -56,7 +57,9 @@ class RewardEnsemble {
   static RewardEnsemble load(const std::string& dir);
 
  private:
-  torch::Tensor to_input(const torch::Tensor& frames);
+  // uint8 frames -> the reused float buffer (converted unless convert = false); float as is.
+  torch::Tensor to_input(const torch::Tensor& frames, bool convert = true);
+  static void convert_input(const torch::Tensor& frames, torch::Tensor& into);
   NetSpec spec_;
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
@@ -68,5 +71,13 @@ class RewardEnsemble {
 // Giving both pools every core oversubscribes them (each spins while the other works), so a
 // phase picks one: blas_threads < 0 means 1 (the default, for the CNN reward model).
 void set_compute_threads(int threads, int blas_threads = -1);
+
+// Runs task(0..tasks-1) with one core per task: with W = min(tasks, compute threads) > 1,
+// W threads (the caller and W-1 std::threads) each run tasks with a single OpenMP thread.
+// On a quiet machine this is as fast as 2 OpenMP threads per op; when the other core is busy
+// (a concurrent build) OpenMP's per-op barriers stall (fit step 13 s instead of 1.5 s measured
+// here) while independent halves only lose the busy core's share (3.3 s).
+// With 1 compute thread the tasks run in order on the caller, its threads untouched.
+void run_per_core(int64_t tasks, const std::function<void(int64_t)>& task);
 
 }  // namespace erlvlm::reward
