@@ -52,7 +52,7 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
   // channels-last, which also skips its reorders to and from its blocked format (about 15% of
   // a fit step measured here). The values, and so saved models, are layout-independent.
   torch::NoGradGuard no_grad;
-  for (auto* c : {&conv2, &conv3, &conv4})
+  for (auto* c : {&conv1, &conv2, &conv3, &conv4})
     (*c)->weight.set_data((*c)->weight.contiguous(torch::MemoryFormat::ChannelsLast));
   int64_t s = conv_out(conv_out(conv_out(conv_out(image_size, 5, 3), 3, 2), 3, 2), 3, 2);
   if (s < 1) throw Error("image_size " + std::to_string(image_size) + " is too small for the reward CNN");
@@ -63,7 +63,16 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
 
 torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // In-place ReLU: a convolution's backward needs its input, not its output.
-  auto h = conv1(x).relu_().contiguous(torch::MemoryFormat::ChannelsLast);
+  // conv1: channels-last in training (its output then needs no reorder, nor its gradient:
+  // fit step 2.25-3.0 s -> 1.9-2.5 s at 1 thread); NCHW in inference, faster there (350 ms
+  // against 430 ms for 256 images), with an NCHW copy of the small weight.
+  torch::Tensor h;
+  if (torch::GradMode::is_enabled())
+    h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
+  else
+    h = torch::conv2d(x, conv1->weight.contiguous(), conv1->bias, 3)
+            .relu_()
+            .contiguous(torch::MemoryFormat::ChannelsLast);
   h = conv2(h).relu_();
   h = conv3(h).relu_();
   h = conv4(h).relu_();
@@ -133,7 +142,11 @@ torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor
   if (frames.scalar_type() == torch::kUInt8) {
     // Autograd may keep the input alive: give it its own tensor, not the shared buffer.
     // uint8 * scalar promotes to float in one pass (to() then mul_() would be two).
-    return members_[member].forward(frames * (1.0 / 255.0));
+    // Images channels-last as uint8 (a cheap byte transpose), then the float pass keeps it.
+    auto f = frames.dim() == 4 && torch::GradMode::is_enabled()
+                 ? frames.contiguous(torch::MemoryFormat::ChannelsLast)
+                 : frames;
+    return members_[member].forward(f * (1.0 / 255.0));
   }
   return members_[member].forward(frames.to(torch::kFloat32));
 }
