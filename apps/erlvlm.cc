@@ -12,6 +12,7 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   erlvlm::cli::register_reward_commands(app);
   erlvlm::cli::register_env_commands(app);
+  erlvlm::cli::register_teacher_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
