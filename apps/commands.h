@@ -8,5 +8,6 @@ namespace erlvlm::cli {
 void register_reward_commands(CLI::App& app);  // cmd_reward.cc: reward fit / reward predict
 void register_env_commands(CLI::App& app);     // cmd_env.cc: env list / rollout / render
 void register_teacher_commands(CLI::App& app);  // cmd_teacher.cc: rate / consistency / export-ratings
+void register_train_commands(CLI::App& app);    // cmd_train.cc: train / eval / report
 
 }  // namespace erlvlm::cli

@@ -13,6 +13,7 @@ int main(int argc, char** argv) {
   erlvlm::cli::register_reward_commands(app);
   erlvlm::cli::register_env_commands(app);
   erlvlm::cli::register_teacher_commands(app);
+  erlvlm::cli::register_train_commands(app);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {

@@ -1,0 +1,32 @@
+# The quick schedule shared by the *-quick presets (not a preset by itself: it names no task).
+method: erl-vlm
+num_train_steps: 30000
+num_seed_steps: 1000
+num_unsup_steps: 2000
+num_interact: 2000
+reward_batch: 30
+max_feedback: 400
+segment: 1
+reset_update: 50
+eval_frequency: 2000
+num_eval_episodes: 5
+save_interval: 2000
+image_size: 64
+max_episode_steps: 200
+store_frames: true            # 64x64x3 = 12 KB a step
+sac:
+  hidden: 128
+  layers: 2
+  batch_size: 256
+ensemble_size: 3
+reward_train_batch: 128
+epochs: 10
+num_ratings: 3
+rating_labels: [Bad, Average, Good]
+teacher:
+  kind: synthetic
+  label_from: progress
+  thresholds: [0.5, 0.9]
+  accuracy: 1.0
+seed: 1
+threads: 2

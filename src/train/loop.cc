@@ -1,0 +1,953 @@
+// The online loop of Algorithm 1 (see include/erlvlm/train/train.h), its checkpoints and resume,
+// and evaluation of a run. The only translation unit of the module that includes libtorch.
+#include <torch/torch.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <random>
+#include <sstream>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/image.h"
+#include "erlvlm/core/progress.h"
+#include "erlvlm/core/system.h"
+#include "erlvlm/env/env.h"
+#include "erlvlm/reward/config.h"
+#include "erlvlm/reward/dataset.h"
+#include "erlvlm/reward/ensemble.h"
+#include "erlvlm/reward/trainer.h"
+#include "erlvlm/rl/replay_buffer.h"
+#include "erlvlm/rl/sac.h"
+#include "erlvlm/teacher/teacher.h"
+#include "erlvlm/train/train.h"
+
+namespace erlvlm::train {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+constexpr uint64_t kEpisodeSeedStride = 1000003;
+constexpr uint64_t kEvalSeedOffset = 500000;
+
+std::string rng_text(const std::mt19937_64& rng) {
+  std::ostringstream s;
+  s << rng;
+  return s.str();
+}
+void rng_from_text(std::mt19937_64& rng, const std::string& text) {
+  std::istringstream s(text);
+  s >> rng;
+  if (!s) throw Error("checkpoint: unreadable RNG state");
+}
+
+std::string value_text(const Config& c, const ConfigKey& k) {
+  std::ostringstream s;
+  switch (k.type) {
+    case ConfigType::Bool: s << (c.get_bool(k.key) ? "true" : "false"); break;
+    case ConfigType::Int: s << c.get_int(k.key); break;
+    case ConfigType::Double: s << c.get_double(k.key); break;
+    case ConfigType::String: s << c.get_string(k.key); break;
+    case ConfigType::StringList:
+      for (const auto& v : c.get_string_list(k.key)) s << v << ",";
+      break;
+    case ConfigType::DoubleList:
+      for (double v : c.get_double_list(k.key)) s << v << ",";
+      break;
+  }
+  return s.str();
+}
+
+// Frame of an env render into a CHW uint8 slot.
+void image_to_chw(const Image& img, int64_t size, uint8_t* out) {
+  if (img.width != size || img.height != size)
+    throw Error("internal: render size " + std::to_string(img.width) + " differs from image_size");
+  const int64_t plane = size * size;
+  for (int64_t p = 0; p < plane; ++p)
+    for (int c = 0; c < 3; ++c) out[c * plane + p] = img.pixels[p * 3 + c];
+}
+Image chw_to_image(const uint8_t* chw, int64_t size) {
+  Image img(static_cast<int>(size), static_cast<int>(size));
+  const int64_t plane = size * size;
+  for (int64_t p = 0; p < plane; ++p)
+    for (int c = 0; c < 3; ++c) img.pixels[p * 3 + c] = chw[c * plane + p];
+  return img;
+}
+
+void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& overflow) {
+  if (!fs::exists(path)) return;
+  std::ifstream in(path);
+  std::string line, kept, extra;
+  int64_t n = 0;
+  while (std::getline(in, line)) {
+    if (n < keep_lines)
+      kept += line + "\n";
+    else
+      extra += line + "\n";
+    ++n;
+  }
+  if (!extra.empty() && !overflow.empty()) {
+    std::ofstream o(overflow, std::ios::app);
+    o << extra;
+  }
+  write_file_atomic(path.string(), kept);
+}
+
+void append_text(const fs::path& path, const std::string& text) {
+  std::ofstream o(path, std::ios::app | std::ios::binary);
+  o << text;
+  o.flush();
+  if (!o) throw Error("cannot write " + path.string());
+}
+
+std::string optimizer_bytes(torch::optim::Optimizer& opt) {
+  torch::serialize::OutputArchive a;
+  opt.save(a);
+  std::ostringstream s;
+  a.save_to(s);
+  return s.str();
+}
+void optimizer_from_bytes(torch::optim::Optimizer& opt, const std::string& bytes) {
+  if (bytes.empty()) return;
+  torch::serialize::InputArchive a;
+  std::istringstream s(bytes);
+  a.load_from(s);
+  opt.load(a);
+}
+
+rl::SacSettings sac_settings_from(const Config& c) {
+  rl::SacSettings s;
+  s.hidden = c.get_int("sac.hidden");
+  s.hidden_layers = c.get_int("sac.layers");
+  s.batch_size = c.get_int("sac.batch_size");
+  s.lr = c.get_double("sac.lr");
+  s.init_temperature = c.get_double("sac.init_temperature");
+  return s;
+}
+
+// Everything the loop keeps per stored step, indexed like the replay buffer's slots.
+struct StepStore {
+  torch::Tensor frames;       // [cap, 3, S, S] uint8 (store_frames) or undefined
+  torch::Tensor states;       // [cap, state_dim] float64: set_state + render re-renders the frame
+  torch::Tensor episode;      // [cap] int64
+  torch::Tensor ep_step;      // [cap] int64: 0 = the first step of its episode
+  torch::Tensor progress;     // [cap] float64, in [0, 1]
+  torch::Tensor success;      // [cap] uint8
+  torch::Tensor true_reward;  // [cap] float64
+  void save(torch::serialize::OutputArchive& a) const {
+    if (frames.defined()) a.write("frames", frames);
+    a.write("states", states);
+    a.write("episode", episode);
+    a.write("ep_step", ep_step);
+    a.write("progress", progress);
+    a.write("success", success);
+    a.write("true_reward", true_reward);
+  }
+  void load(torch::serialize::InputArchive& a) {
+    auto rd = [&](const char* k, torch::Tensor& t) {
+      torch::Tensor v;
+      a.read(k, v);
+      t.copy_(v);
+    };
+    if (frames.defined()) rd("frames", frames);
+    rd("states", states);
+    rd("episode", episode);
+    rd("ep_step", ep_step);
+    rd("progress", progress);
+    rd("success", success);
+    rd("true_reward", true_reward);
+  }
+};
+
+class Loop {
+ public:
+  Loop(const Config& config, const TrainOptions& options);
+  TrainResult run();
+  // For evaluate_run: load the checkpoint only.
+  void load_for_eval();
+  EvalResult evaluate(int episodes, const std::string& record_dir, bool progress);
+  void write_expert_curve(const fs::path& path);
+
+ private:
+  bool learned() const { return method_ != "env-reward"; }
+  bool preferences() const { return method_ == "rl-vlm-f"; }
+  void frame_of(int64_t slot, uint8_t* chw);
+  Image image_of(int64_t slot);
+  float reward_of_frame(const uint8_t* chw);
+  teacher::Segment segment_at(int64_t end_slot, std::vector<std::vector<uint8_t>>* pngs);
+  std::vector<int64_t> sample_segment_ends(int64_t count);
+  void rating_session();
+  void preference_session();
+  // Counts a teacher's answer against the budget; false for a failure (never rated).
+  template <typename Answer>
+  bool count_answer(const Answer& a);
+  // Writes a segment's frames as images/<row>_<tag><h>.png and into dest[row]; the paths.
+  json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
+  void fit_reward();
+  void relabel();
+  void write_metrics_row(const EvalResult& eval);
+  void save_checkpoint();
+  void load_checkpoint(const fs::path& dir);
+  void start_fresh_run_dir();
+  void check_resume_config();
+  std::unique_ptr<teacher::Teacher> session_teacher();
+  std::string metrics_header() const;
+
+  Config config_;
+  TrainOptions options_;
+  fs::path dir_;
+  std::string method_;
+  int64_t image_size_, H_, capacity_, state_dim_ = 0, num_classes_;
+  bool store_frames_;
+  uint64_t seed_;
+  std::unique_ptr<env::Env> env_, eval_env_, render_env_;
+  std::unique_ptr<teacher::Teacher> vlm_teacher_, truth_;
+  std::unique_ptr<rl::ReplayBuffer> buffer_;
+  std::unique_ptr<rl::SacAgent> agent_;
+  std::unique_ptr<reward::RewardEnsemble> ensemble_;
+  std::string reward_opt_;  // the reward optimiser's state between sessions
+  StepStore store_;
+  // The rating dataset in memory: [max_feedback, H, 3, S, S].
+  torch::Tensor rated_frames_, pref_b_frames_;
+  std::vector<int64_t> rated_labels_;
+  std::mt19937_64 action_rng_, sample_rng_;
+
+  // Counters (checkpointed).
+  int64_t step_ = 0, episode_ = 0, sessions_ = 0, queries_spent_ = 0, queries_failed_ = 0;
+  int64_t truth_total_ = 0, truth_correct_ = 0, metric_rows_ = 0, next_save_ = 0, budget_used_ = 0;
+  std::vector<int64_t> class_counts_;
+  std::map<std::string, int64_t> failures_;
+  double reward_acc_ = NAN, wall_before_ = 0;
+  // Training episodes since the last metrics row.
+  int64_t row_episodes_ = 0, row_successes_ = 0;
+  double row_learned_ = 0, row_true_ = 0;
+  std::chrono::steady_clock::time_point start_;
+  int64_t start_step_ = 0;
+};
+
+Loop::Loop(const Config& config, const TrainOptions& options)
+    : config_(config), options_(options), dir_(options.run_dir) {
+  method_ = config_.get_string("method");
+  image_size_ = config_.get_int("image_size");
+  H_ = config_.get_int("segment");
+  capacity_ = config_.get_int("replay_capacity") > 0 ? config_.get_int("replay_capacity")
+                                                     : config_.get_int("num_train_steps");
+  if (fs::exists(dir_ / "run.json") && options_.resume) {
+    // A resumed run keeps its buffer's size (num_train_steps may have been extended).
+    capacity_ = json::parse(read_file((dir_ / "run.json").string())).at("replay_capacity").get<int64_t>();
+  }
+  store_frames_ = config_.get_bool("store_frames") && learned();
+  seed_ = static_cast<uint64_t>(config_.get_int("seed"));
+  num_classes_ = config_.get_int("num_ratings");
+  class_counts_.assign(preferences() ? 3 : num_classes_, 0);
+  reward::set_compute_threads(static_cast<int>(config_.get_int("threads")));
+
+  env_ = env::make_env(config_);
+  eval_env_ = env::make_env(config_);
+  if (learned()) render_env_ = env::make_env(config_);
+  env_->reset(seed_ * kEpisodeSeedStride);
+  state_dim_ = static_cast<int64_t>(env_->state().size());
+  const int64_t obs_dim = static_cast<int64_t>(env_->observation_space().size());
+  const int64_t act_dim = static_cast<int64_t>(env_->action_space().size());
+
+  action_rng_.seed(seed_ * 7 + 1);
+  sample_rng_.seed(seed_ * 7 + 2);
+  buffer_ = std::make_unique<rl::ReplayBuffer>(capacity_, obs_dim, act_dim);
+  agent_ = std::make_unique<rl::SacAgent>(obs_dim, act_dim, sac_settings_from(config_), seed_ * 7 + 3);
+  if (learned()) {
+    reward::NetSpec spec = reward::net_spec_from(config_);
+    ensemble_ = std::make_unique<reward::RewardEnsemble>(spec, seed_ * 7 + 4);
+    const int64_t budget = std::max<int64_t>(1, config_.get_int("max_feedback"));
+    rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
+    if (preferences()) pref_b_frames_ = torch::zeros_like(rated_frames_);
+  }
+  if (store_frames_) store_.frames = torch::zeros({capacity_, 3, image_size_, image_size_}, torch::kUInt8);
+  store_.states = torch::zeros({capacity_, state_dim_}, torch::kFloat64);
+  store_.episode = torch::full({capacity_}, -1, torch::kInt64);
+  store_.ep_step = torch::zeros({capacity_}, torch::kInt64);
+  store_.progress = torch::zeros({capacity_}, torch::kFloat64);
+  store_.success = torch::zeros({capacity_}, torch::kUInt8);
+  store_.true_reward = torch::zeros({capacity_}, torch::kFloat64);
+
+  if (learned()) {
+    Config tc = config_;
+    tc.set("teacher.cache_dir", (dir_ / "answers").string(), "run directory");
+    if (tc.get_string("teacher.kind") != "synthetic") vlm_teacher_ = teacher::make_teacher(tc);
+    Config gt = config_;
+    gt.set("teacher.kind", "synthetic", "ground truth");
+    gt.set("teacher.label_from", "progress", "ground truth");
+    gt.set("teacher.accuracy", "1.0", "ground truth");
+    gt.set("teacher.confusion", "[]", "ground truth");
+    truth_ = teacher::make_teacher(gt);
+  }
+}
+
+std::unique_ptr<teacher::Teacher> Loop::session_teacher() {
+  // The synthetic teacher's noise stream is seeded per session, so a resumed run hears the same
+  // answers as an uninterrupted one.
+  Config tc = config_;
+  tc.set("teacher.seed", std::to_string(config_.get_int("teacher.seed") + sessions_ * 7919), "session");
+  return teacher::make_teacher(tc);
+}
+
+void Loop::frame_of(int64_t slot, uint8_t* chw) {
+  const int64_t n = 3 * image_size_ * image_size_;
+  if (store_frames_) {
+    std::memcpy(chw, store_.frames.data_ptr<uint8_t>() + slot * n, n);
+    return;
+  }
+  const double* s = store_.states.data_ptr<double>() + slot * state_dim_;
+  render_env_->set_state(std::vector<double>(s, s + state_dim_));
+  image_to_chw(render_env_->render(), image_size_, chw);
+}
+
+Image Loop::image_of(int64_t slot) {
+  std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  frame_of(slot, chw.data());
+  return chw_to_image(chw.data(), image_size_);
+}
+
+float Loop::reward_of_frame(const uint8_t* chw) {
+  auto t = torch::from_blob(const_cast<uint8_t*>(chw), {1, 3, image_size_, image_size_}, torch::kUInt8);
+  return ensemble_->mean_rewards(t).item<float>();
+}
+
+std::vector<int64_t> Loop::sample_segment_ends(int64_t count) {
+  const int64_t n = buffer_->size();
+  const int64_t* ep_step = store_.ep_step.data_ptr<int64_t>();
+  int64_t valid = 0;
+  for (int64_t i = 0; i < n; ++i) valid += ep_step[i] >= H_ - 1;
+  if (valid == 0) throw Error("no stored segment of " + std::to_string(H_) + " steps to rate yet");
+  std::uniform_int_distribution<int64_t> pick(0, n - 1);
+  std::vector<int64_t> ends;
+  while (static_cast<int64_t>(ends.size()) < count) {
+    int64_t s = pick(sample_rng_);
+    if (ep_step[s] >= H_ - 1) ends.push_back(s);
+  }
+  return ends;
+}
+
+teacher::Segment Loop::segment_at(int64_t end, std::vector<std::vector<uint8_t>>* pngs) {
+  teacher::Segment seg;
+  double ret = 0;
+  for (int64_t h = H_ - 1; h >= 0; --h) {
+    int64_t slot = (end - h + capacity_) % capacity_;
+    seg.frames.push_back(image_of(slot));
+    seg.progress.push_back(store_.progress.data_ptr<double>()[slot]);
+    seg.success.push_back(store_.success.data_ptr<uint8_t>()[slot] != 0);
+    ret += store_.true_reward.data_ptr<double>()[slot];
+    if (pngs) pngs->push_back(encode_png(seg.frames.back()));
+  }
+  seg.env_return = ret;
+  return seg;
+}
+
+template <typename Answer>
+bool Loop::count_answer(const Answer& a) {
+  ++queries_spent_;
+  if (a.counted_against_budget) ++budget_used_;
+  if (a.ok()) return true;
+  ++queries_failed_;
+  ++failures_[teacher::failure_name(a.failure)];
+  return false;
+}
+
+json Loop::keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest) {
+  const int64_t frame_bytes = 3 * image_size_ * image_size_;
+  json paths = json::array();
+  for (int64_t h = 0; h < H_; ++h) {
+    char name[64];
+    std::snprintf(name, sizeof name, "images/%06lld_%s%02lld.png", static_cast<long long>(row), tag.c_str(),
+                  static_cast<long long>(h));
+    save_png((dir_ / name).string(), seg.frames[h]);
+    paths.push_back(name);
+    image_to_chw(seg.frames[h], image_size_, dest.data_ptr<uint8_t>() + (row * H_ + h) * frame_bytes);
+  }
+  return paths;
+}
+
+void Loop::rating_session() {
+  const int64_t ask = std::min(config_.get_int("reward_batch"), config_.get_int("max_feedback") - queries_spent_);
+  if (ask <= 0) return;
+  auto ends = sample_segment_ends(ask);
+  std::vector<teacher::Segment> segs;
+  for (auto e : ends) segs.push_back(segment_at(e, nullptr));
+  auto teacher = vlm_teacher_ ? nullptr : session_teacher();
+  teacher::Teacher& t = vlm_teacher_ ? *vlm_teacher_ : *teacher;
+  auto answers = t.rate(segs);
+  auto truths = truth_->rate(segs);
+  std::string lines;
+  for (size_t i = 0; i < answers.size(); ++i) {
+    const auto& a = answers[i];
+    if (!count_answer(a)) continue;
+    const int64_t row = static_cast<int64_t>(rated_labels_.size());
+    json j;
+    j["frames"] = keep_segment(segs[i], row, "", rated_frames_);
+    j["rating"] = *a.rating;
+    j["teacher"] = t.name();
+    if (!a.analysis().empty()) j["text"] = a.analysis();
+    j["step"] = step_;
+    j["progress"] = segs[i].progress.back();
+    if (truths[i].ok()) {
+      j["true_rating"] = *truths[i].rating;
+      ++truth_total_;
+      truth_correct_ += *truths[i].rating == *a.rating;
+    }
+    lines += j.dump() + "\n";
+    rated_labels_.push_back(*a.rating);
+    ++class_counts_[*a.rating];
+  }
+  // Persist before fitting: a crash after this point loses no rating.
+  append_text(dir_ / "ratings.jsonl", lines);
+  ++sessions_;
+}
+
+void Loop::preference_session() {
+  const int64_t ask = std::min(config_.get_int("reward_batch"), config_.get_int("max_feedback") - queries_spent_);
+  if (ask <= 0) return;
+  auto ends = sample_segment_ends(2 * ask);
+  std::vector<teacher::Segment> first, second;
+  for (int64_t i = 0; i < ask; ++i) {
+    first.push_back(segment_at(ends[2 * i], nullptr));
+    second.push_back(segment_at(ends[2 * i + 1], nullptr));
+  }
+  auto teacher = vlm_teacher_ ? nullptr : session_teacher();
+  teacher::Teacher& t = vlm_teacher_ ? *vlm_teacher_ : *teacher;
+  auto answers = t.compare(first, second);
+  std::string lines;
+  for (size_t i = 0; i < answers.size(); ++i) {
+    const auto& a = answers[i];
+    if (!count_answer(a)) continue;
+    const int64_t row = static_cast<int64_t>(rated_labels_.size());
+    json j;
+    j["frames_a"] = keep_segment(first[i], row, "a", rated_frames_);
+    j["frames_b"] = keep_segment(second[i], row, "b", pref_b_frames_);
+    j["preference"] = *a.preference;
+    j["teacher"] = t.name();
+    j["step"] = step_;
+    // Ground truth: the higher final progress (success first), as the synthetic teacher.
+    auto score = [](const teacher::Segment& s) { return s.success.back() ? 2.0 : s.progress.back(); };
+    double sa = score(first[i]), sb = score(second[i]);
+    int truth = sa == sb ? -1 : (sa > sb ? 0 : 1);
+    j["true_preference"] = truth;
+    if (truth >= 0 && *a.preference >= 0) {
+      ++truth_total_;
+      truth_correct_ += truth == *a.preference;
+    }
+    lines += j.dump() + "\n";
+    rated_labels_.push_back(*a.preference);
+    ++class_counts_[*a.preference < 0 ? 2 : *a.preference];
+  }
+  append_text(dir_ / "preferences.jsonl", lines);
+  ++sessions_;
+}
+
+void Loop::fit_reward() {
+  const int64_t m = static_cast<int64_t>(rated_labels_.size());
+  if (m == 0) return;
+  reward::FitSettings fs_ = reward::fit_settings_from(config_);
+  fs_.seed = seed_ * 7 + 5 + static_cast<uint64_t>(sessions_) * 104729;
+  reward::RewardTrainer trainer(*ensemble_, fs_);
+  optimizer_from_bytes(trainer.optimizer(), reward_opt_);
+  if (preferences()) {
+    int usable = 0;
+    for (auto p : rated_labels_) usable += p >= 0;
+    if (usable > 0) {
+      auto a = rated_frames_.slice(0, 0, m), b = pref_b_frames_.slice(0, 0, m);
+      for (int64_t pass = 0; pass < fs_.max_passes; ++pass) {
+        auto stats = trainer.train_preference_pass(a, b, rated_labels_);
+        reward_acc_ = stats.accuracy;
+        if (stats.accuracy > fs_.acc_stop && pass > fs_.least_passes) break;
+      }
+    }
+  } else {
+    reward::RatedSegments data;
+    data.frames = rated_frames_.slice(0, 0, m);
+    data.labels = rated_labels_;
+    data.num_classes = num_classes_;
+    auto summary = trainer.fit(data);
+    reward_acc_ = summary.last().accuracy;
+  }
+  reward_opt_ = optimizer_bytes(trainer.optimizer());
+}
+
+void Loop::relabel() {
+  const int64_t batch = config_.get_int("reward_infer_batch");
+  if (!learned()) {
+    buffer_->relabel([&](const torch::Tensor& slots) { return store_.true_reward.index_select(0, slots).to(torch::kFloat32); },
+                     batch);
+    return;
+  }
+  buffer_->relabel(
+      [&](const torch::Tensor& slots) {
+        if (store_frames_) return ensemble_->mean_rewards(store_.frames.index_select(0, slots), batch);
+        auto frames = torch::empty({slots.size(0), 3, image_size_, image_size_}, torch::kUInt8);
+        const int64_t n = 3 * image_size_ * image_size_;
+        for (int64_t i = 0; i < slots.size(0); ++i) frame_of(slots[i].item<int64_t>(), frames.data_ptr<uint8_t>() + i * n);
+        return ensemble_->mean_rewards(frames, batch);
+      },
+      batch);
+}
+
+EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show) {
+  EvalResult r;
+  r.episodes = episodes;
+  r.checkpoint_step = step_;
+  const int64_t obs_dim = static_cast<int64_t>(env_->observation_space().size());
+  const int64_t act_dim = static_cast<int64_t>(env_->action_space().size());
+  std::vector<float> obs(obs_dim), act(act_dim);
+  std::vector<double> act_d(act_dim);
+  std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  Progress progress("eval", episodes, show);
+  for (int e = 0; e < episodes; ++e) {
+    const auto& o = eval_env_->reset(seed_ * kEpisodeSeedStride + kEvalSeedOffset + static_cast<uint64_t>(e));
+    std::copy(o.begin(), o.end(), obs.begin());
+    bool success = false, done = false;
+    double ret = 0, learned_ret = 0;
+    int t = 0;
+    while (!done) {
+      agent_->act(obs.data(), act.data(), false);
+      std::copy(act.begin(), act.end(), act_d.begin());
+      const auto& sr = eval_env_->step(act_d);
+      success = success || sr.info.success;
+      ret += sr.reward;
+      done = sr.truncated || sr.terminated;
+      std::copy(sr.observation.begin(), sr.observation.end(), obs.begin());
+      if (learned() || !record_dir.empty()) {
+        Image img = eval_env_->render();
+        if (learned()) {
+          image_to_chw(img, image_size_, chw.data());
+          learned_ret += reward_of_frame(chw.data());
+        }
+        if (!record_dir.empty()) {
+          char name[64];
+          std::snprintf(name, sizeof name, "episode_%03d/frame_%04d.png", e, t);
+          fs::create_directories((fs::path(record_dir) / name).parent_path());
+          save_png((fs::path(record_dir) / name).string(), img);
+        }
+      }
+      ++t;
+    }
+    r.success_rate += success;
+    r.mean_true_return += ret;
+    r.mean_learned_return += learned_ret;
+    progress.update(e + 1);
+  }
+  progress.finish();
+  r.success_rate /= std::max(1, episodes);
+  r.mean_true_return /= std::max(1, episodes);
+  r.mean_learned_return /= std::max(1, episodes);
+  return r;
+}
+
+void Loop::write_expert_curve(const fs::path& path) {
+  // Figure 15 of the paper: the learned reward along an expert trajectory against ground truth.
+  const auto& o0 = eval_env_->reset(seed_ * kEpisodeSeedStride + kEvalSeedOffset);
+  std::vector<double> obs(o0.begin(), o0.end());
+  const double goal = config_.get_double("progress_goal");
+  double p_start = NAN;
+  std::string csv = "t,progress,success,true_reward,learned_reward\n";
+  std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  bool done = false;
+  for (int t = 0; !done; ++t) {
+    const auto& sr = eval_env_->step(eval_env_->expert_action(obs));
+    obs = sr.observation;
+    if (std::isnan(p_start)) p_start = sr.info.progress;
+    double p = goal != p_start ? std::clamp((sr.info.progress - p_start) / (goal - p_start), 0.0, 1.0) : 0.0;
+    double lr = NAN;
+    if (learned()) {
+      image_to_chw(eval_env_->render(), image_size_, chw.data());
+      lr = reward_of_frame(chw.data());
+    }
+    char line[160];
+    std::snprintf(line, sizeof line, "%d,%.6f,%d,%.6f,%.6f\n", t, p, sr.info.success ? 1 : 0, sr.reward, lr);
+    csv += line;
+    done = sr.truncated || sr.terminated;
+  }
+  write_file_atomic(path.string(), csv);
+}
+
+std::string Loop::metrics_header() const {
+  std::string h = "step,episodes,train_return_learned,train_return_true,train_success,eval_success,eval_return_true,"
+                  "eval_return_learned,ratings";
+  if (preferences())
+    h += ",pref_first,pref_second,pref_unsure";
+  else
+    for (int64_t c = 0; c < num_classes_; ++c) h += ",rated_" + std::to_string(c);
+  h += ",reward_acc,teacher_acc,queries_spent,queries_failed,sessions,wall_s,steps_per_s\n";
+  return h;
+}
+
+void Loop::write_metrics_row(const EvalResult& ev) {
+  const double wall = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  auto num = [](double v) {
+    if (std::isnan(v)) return std::string();
+    char b[32];
+    std::snprintf(b, sizeof b, "%.6g", v);
+    return std::string(b);
+  };
+  std::string row = std::to_string(step_) + "," + std::to_string(episode_) + ",";
+  const double ne = static_cast<double>(row_episodes_);
+  row += num(row_episodes_ && learned() ? row_learned_ / ne : NAN) + "," + num(row_episodes_ ? row_true_ / ne : NAN) +
+         "," + num(row_episodes_ ? row_successes_ / ne : NAN) + ",";
+  row += num(ev.success_rate) + "," + num(ev.mean_true_return) + "," + num(learned() ? ev.mean_learned_return : NAN) +
+         "," + std::to_string(rated_labels_.size());
+  for (auto c : class_counts_) row += "," + std::to_string(c);
+  row += "," + num(reward_acc_) + "," + num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN);
+  row += "," + std::to_string(queries_spent_) + "," + std::to_string(queries_failed_) + "," + std::to_string(sessions_);
+  row += "," + num(wall) + "," + num(elapsed > 0 ? (step_ - start_step_) / elapsed : NAN) + "\n";
+  append_text(dir_ / "metrics.csv", row);
+  ++metric_rows_;
+  row_episodes_ = row_successes_ = 0;
+  row_learned_ = row_true_ = 0;
+}
+
+void Loop::save_checkpoint() {
+  fs::path ckdir = dir_ / "checkpoints";
+  fs::path tmp = ckdir / ".tmp", latest = ckdir / "latest", old = ckdir / ".old";
+  fs::remove_all(tmp);
+  fs::create_directories(tmp);
+  torch::serialize::OutputArchive a;
+  {
+    torch::serialize::OutputArchive ag, buf, st;
+    agent_->save(ag);
+    buffer_->save(buf);
+    store_.save(st);
+    a.write("agent", ag);
+    a.write("buffer", buf);
+    a.write("store", st);
+  }
+  if (learned()) {
+    const int64_t m = static_cast<int64_t>(rated_labels_.size());
+    a.write("rated_frames", rated_frames_.slice(0, 0, std::max<int64_t>(m, 1)).clone());
+    if (preferences()) a.write("pref_b_frames", pref_b_frames_.slice(0, 0, std::max<int64_t>(m, 1)).clone());
+    ensemble_->save((tmp / "reward").string());
+    write_file_atomic((tmp / "reward_opt.bin").string(), reward_opt_);
+  }
+  a.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
+  a.save_to((tmp / "state.pt").string());
+  json j;
+  j["step"] = step_;
+  j["episode"] = episode_;
+  j["sessions"] = sessions_;
+  j["queries_spent"] = queries_spent_;
+  j["queries_failed"] = queries_failed_;
+  j["budget_used"] = budget_used_;
+  j["truth_total"] = truth_total_;
+  j["truth_correct"] = truth_correct_;
+  j["metric_rows"] = metric_rows_;
+  j["next_save"] = next_save_;
+  j["class_counts"] = class_counts_;
+  j["failures"] = failures_;
+  j["labels"] = rated_labels_;
+  j["reward_acc"] = std::isnan(reward_acc_) ? json(nullptr) : json(reward_acc_);
+  j["wall_s"] = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  j["row"] = {row_episodes_, row_successes_, row_learned_, row_true_};
+  j["action_rng"] = rng_text(action_rng_);
+  j["sample_rng"] = rng_text(sample_rng_);
+  j["agent_rng"] = rng_text(agent_->rng());
+  write_file_atomic((tmp / "state.json").string(), j.dump(1) + "\n");
+  // Swap in atomically: latest is always a complete checkpoint (or .old is, during the swap).
+  fs::remove_all(old);
+  if (fs::exists(latest)) fs::rename(latest, old);
+  fs::rename(tmp, latest);
+  fs::remove_all(old);
+}
+
+void Loop::load_checkpoint(const fs::path& dir) {
+  json j = json::parse(read_file((dir / "state.json").string()));
+  torch::serialize::InputArchive a;
+  a.load_from((dir / "state.pt").string());
+  {
+    torch::serialize::InputArchive ag, buf, st;
+    a.read("agent", ag);
+    a.read("buffer", buf);
+    a.read("store", st);
+    agent_->load(ag);
+    buffer_->load(buf);
+    store_.load(st);
+  }
+  rated_labels_ = j["labels"].get<std::vector<int64_t>>();
+  const int64_t m = static_cast<int64_t>(rated_labels_.size());
+  if (learned()) {
+    torch::Tensor f;
+    a.read("rated_frames", f);
+    if (m > 0) rated_frames_.slice(0, 0, m).copy_(f.slice(0, 0, m));
+    if (preferences()) {
+      a.read("pref_b_frames", f);
+      if (m > 0) pref_b_frames_.slice(0, 0, m).copy_(f.slice(0, 0, m));
+    }
+    *ensemble_ = reward::RewardEnsemble::load((dir / "reward").string());
+    reward_opt_ = read_file((dir / "reward_opt.bin").string());
+  }
+  torch::Tensor g;
+  a.read("torch_rng", g);
+  {
+    at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle on the global generator
+    gen.set_state(g);
+  }
+  step_ = j["step"];
+  episode_ = j["episode"];
+  sessions_ = j["sessions"];
+  queries_spent_ = j["queries_spent"];
+  queries_failed_ = j["queries_failed"];
+  budget_used_ = j["budget_used"];
+  truth_total_ = j["truth_total"];
+  truth_correct_ = j["truth_correct"];
+  metric_rows_ = j["metric_rows"];
+  next_save_ = j["next_save"];
+  class_counts_ = j["class_counts"].get<std::vector<int64_t>>();
+  failures_ = j["failures"].get<std::map<std::string, int64_t>>();
+  reward_acc_ = j["reward_acc"].is_null() ? NAN : j["reward_acc"].get<double>();
+  wall_before_ = j["wall_s"];
+  row_episodes_ = j["row"][0];
+  row_successes_ = j["row"][1];
+  row_learned_ = j["row"][2];
+  row_true_ = j["row"][3];
+  rng_from_text(action_rng_, j["action_rng"]);
+  rng_from_text(sample_rng_, j["sample_rng"]);
+  rng_from_text(agent_->rng(), j["agent_rng"]);
+  if (vlm_teacher_) vlm_teacher_->restore_budget_used(budget_used_);
+}
+
+void Loop::start_fresh_run_dir() {
+  if (fs::exists(dir_ / "config.yaml") || fs::exists(dir_ / "checkpoints"))
+    throw Error(dir_.string() + " already holds a run; resume it with --resume " + dir_.string() +
+                " or choose another --run-dir");
+  fs::create_directories(dir_ / "images");
+  config_.save((dir_ / "config.yaml").string());
+  reward::DatasetInfo info;
+  info.num_ratings = num_classes_;
+  info.rating_labels = teacher::resolve_labels(config_);
+  info.task_description = config_.get_string("task_description");
+  reward::write_dataset_info(dir_.string(), info);
+  write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
+  write_file_atomic((dir_ / "ratings.jsonl").string(), "");
+  if (preferences()) write_file_atomic((dir_ / "preferences.jsonl").string(), "");
+  const int64_t frame_bytes = store_frames_ ? 3 * image_size_ * image_size_ : 0;
+  json run{{"task", config_.get_string("task")},
+           {"init", config_.get_string("init")},
+           {"camera", config_.get_string("camera").empty() ? config_.get_string("task") + "-v2" : config_.get_string("camera")},
+           {"method", method_},
+           {"seed", seed_},
+           {"task_description", config_.get_string("task_description")},
+           {"rating_labels", teacher::resolve_labels(config_)},
+           {"image_size", image_size_},
+           {"state_dim", state_dim_},
+           {"replay_capacity", capacity_},
+           {"bytes_per_step",
+            {{"replay", buffer_->bytes() / capacity_},
+             {"frame", frame_bytes},
+             {"sim_state", state_dim_ * 8},
+             {"step_info", 8 + 8 + 8 + 1 + 8}}}};
+  write_file_atomic((dir_ / "run.json").string(), run.dump(2) + "\n");
+}
+
+void Loop::check_resume_config() {
+  Config saved = load_run_config(dir_.string());
+  for (const auto& k : config_.schema().keys()) {
+    if (resume_may_change(k.key)) continue;
+    std::string a = value_text(saved, k), b = value_text(config_, k);
+    if (a != b)
+      throw Error("cannot resume " + dir_.string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
+                  "=" + b + " (only schedule length, evaluation, threads and teacher connection settings may change)");
+  }
+}
+
+TrainResult Loop::run() {
+  fs::path latest = dir_ / "checkpoints" / "latest";
+  if (options_.resume) {
+    if (!fs::exists(dir_ / "config.yaml")) throw Error(dir_.string() + " holds no run (no config.yaml) to resume");
+    check_resume_config();
+    if (!fs::exists(latest) && fs::exists(dir_ / "checkpoints" / ".old")) latest = dir_ / "checkpoints" / ".old";
+    if (fs::exists(latest)) {
+      load_checkpoint(latest);
+    }
+    // Rows and ratings written after the checkpoint are produced again (the same, from the
+    // restored streams and the answer store); keep the files consistent with the checkpoint.
+    truncate_lines(dir_ / "metrics.csv", metric_rows_ + 1, {});
+    const char* file = preferences() ? "preferences.jsonl" : "ratings.jsonl";
+    truncate_lines(dir_ / file, static_cast<int64_t>(rated_labels_.size()), dir_ / "after_checkpoint.jsonl");
+    if (!fs::exists(dir_ / "metrics.csv")) write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
+    // The config may differ in a whitelisted key (e.g. num_train_steps): record the new one.
+    config_.save((dir_ / "config.yaml").string());
+  } else {
+    start_fresh_run_dir();
+  }
+  // Config-derived settings again (a resume may have changed num_train_steps).
+  const int64_t total = config_.get_int("num_train_steps");
+  const int64_t seed_steps = config_.get_int("num_seed_steps");
+  const int64_t first_feedback = seed_steps + config_.get_int("num_unsup_steps");
+  const int64_t K = config_.get_int("num_interact");
+  const int64_t eval_freq = config_.get_int("eval_frequency");
+  const int64_t save_interval = config_.get_int("save_interval");
+  const int64_t max_feedback = config_.get_int("max_feedback");
+  const int64_t knn_k = config_.get_int("knn_k");
+  if (next_save_ == 0) next_save_ = save_interval;
+
+  const int64_t obs_dim = static_cast<int64_t>(env_->observation_space().size());
+  const int64_t act_dim = static_cast<int64_t>(env_->action_space().size());
+  std::vector<float> obs(obs_dim), next_obs(obs_dim), act(act_dim);
+  std::vector<double> act_d(act_dim);
+  std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  std::uniform_real_distribution<float> uniform(-1.0f, 1.0f);
+  const double goal = config_.get_double("progress_goal");
+
+  start_ = std::chrono::steady_clock::now();
+  start_step_ = step_;
+  Progress progress("train", total, options_.show_progress && config_.get_bool("progress"));
+  double last_success = NAN;
+  bool episode_open = false;
+  double ep_learned = 0, ep_true = 0, p_start = NAN;
+  bool ep_success = false;
+
+  auto start_episode = [&] {
+    const auto& o = env_->reset(seed_ * kEpisodeSeedStride + static_cast<uint64_t>(episode_));
+    std::copy(o.begin(), o.end(), obs.begin());
+    ep_learned = ep_true = 0;
+    ep_success = false;
+    p_start = NAN;
+    episode_open = true;
+  };
+
+  while (step_ < total) {
+    if (options_.stop_after_step > 0 && step_ >= options_.stop_after_step) {
+      progress.finish("stopped");
+      TrainResult r;
+      r.steps = step_;
+      return r;
+    }
+    if (!episode_open) start_episode();
+
+    if (step_ < seed_steps) {
+      for (auto& a : act) a = uniform(action_rng_);
+    } else {
+      agent_->act(obs.data(), act.data(), true);
+    }
+
+    if (step_ == first_feedback) {
+      if (learned()) {
+        preferences() ? preference_session() : rating_session();
+        fit_reward();
+      }
+      relabel();
+      agent_->reset_critic();
+      for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) agent_->update(*buffer_, step_);
+    } else if (step_ > first_feedback) {
+      if (learned() && (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback) {
+        preferences() ? preference_session() : rating_session();
+        fit_reward();
+        relabel();
+      }
+      agent_->update(*buffer_, step_);
+    } else if (step_ > seed_steps) {
+      agent_->update_state_entropy(*buffer_, step_, knn_k);
+    }
+
+    std::copy(act.begin(), act.end(), act_d.begin());
+    const auto& sr = env_->step(act_d);
+    const bool done = sr.truncated || sr.terminated;
+    std::copy(sr.observation.begin(), sr.observation.end(), next_obs.begin());
+    const int64_t slot = buffer_->next_slot();
+    if (std::isnan(p_start)) p_start = sr.info.progress;
+    const double p = goal != p_start ? std::clamp((sr.info.progress - p_start) / (goal - p_start), 0.0, 1.0) : 0.0;
+    float r = static_cast<float>(sr.reward);
+    if (learned()) {
+      uint8_t* dst = store_frames_ ? store_.frames.data_ptr<uint8_t>() + slot * chw.size() : chw.data();
+      image_to_chw(env_->render(), image_size_, dst);
+      r = reward_of_frame(dst);
+      auto s = env_->state();
+      std::copy(s.begin(), s.end(), store_.states.data_ptr<double>() + slot * state_dim_);
+    }
+    store_.episode.data_ptr<int64_t>()[slot] = episode_;
+    store_.ep_step.data_ptr<int64_t>()[slot] = env_->elapsed_steps() - 1;
+    store_.progress.data_ptr<double>()[slot] = p;
+    store_.success.data_ptr<uint8_t>()[slot] = sr.info.success;
+    store_.true_reward.data_ptr<double>()[slot] = sr.reward;
+    buffer_->add(obs.data(), act.data(), r, next_obs.data(), done, sr.terminated);
+    ep_learned += r;
+    ep_true += sr.reward;
+    ep_success = ep_success || sr.info.success;
+    obs.swap(next_obs);
+    ++step_;
+
+    if (done) {
+      episode_open = false;
+      ++episode_;
+      ++row_episodes_;
+      row_successes_ += ep_success;
+      row_learned_ += ep_learned;
+      row_true_ += ep_true;
+    }
+    if (step_ % eval_freq == 0 || step_ == total) {
+      auto ev = evaluate(static_cast<int>(config_.get_int("num_eval_episodes")), "", false);
+      last_success = ev.success_rate;
+      write_metrics_row(ev);
+    }
+    // Checkpoints only at episode ends: the env needs no saving (the next episode's reset seed
+    // follows from the episode counter).
+    if (!episode_open && (step_ >= next_save_ || step_ == total)) {
+      while (next_save_ <= step_) next_save_ += save_interval;
+      save_checkpoint();
+    }
+    if (step_ % 100 == 0 || step_ == total) {
+      char status[160];
+      std::snprintf(status, sizeof status, "success %s  queries %lld/%lld  ratings %zu",
+                    std::isnan(last_success) ? "-" : std::to_string(last_success).substr(0, 4).c_str(),
+                    static_cast<long long>(queries_spent_), static_cast<long long>(max_feedback), rated_labels_.size());
+      progress.update(step_, status);
+    }
+  }
+  if (episode_open) save_checkpoint();  // a run whose length is not a whole number of episodes
+  progress.finish();
+  write_expert_curve(dir_ / "expert_reward.csv");
+  TrainResult res;
+  res.steps = step_;
+  res.final_success = last_success;
+  res.queries_spent = queries_spent_;
+  res.ratings = static_cast<int64_t>(rated_labels_.size());
+  res.wall_s = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  return res;
+}
+
+void Loop::load_for_eval() {
+  fs::path latest = dir_ / "checkpoints" / "latest";
+  if (!fs::exists(latest) && fs::exists(dir_ / "checkpoints" / ".old")) latest = dir_ / "checkpoints" / ".old";
+  if (!fs::exists(latest / "state.json")) throw Error(dir_.string() + " has no checkpoint (checkpoints/latest) yet");
+  load_checkpoint(latest);
+}
+
+}  // namespace
+
+Config load_run_config(const std::string& run_dir) {
+  fs::path p = fs::path(run_dir) / "config.yaml";
+  if (!fs::exists(p)) throw Error(run_dir + " holds no run (no config.yaml)");
+  return resolve_train_config({p.string()}, {});
+}
+
+TrainResult run_training(const Config& config, const TrainOptions& options) {
+  if (options.run_dir.empty()) throw Error("no run directory given");
+  Loop loop(config, options);
+  return loop.run();
+}
+
+EvalResult evaluate_run(const std::string& run_dir, const EvalOptions& options) {
+  Config c = load_run_config(run_dir);
+  TrainOptions o;
+  o.run_dir = run_dir;
+  o.resume = true;  // the run's own buffer size
+  Loop loop(c, o);
+  loop.load_for_eval();
+  auto r = loop.evaluate(options.episodes, options.record_dir, options.show_progress);
+  loop.write_expert_curve(fs::path(run_dir) / "expert_reward.csv");
+  return r;
+}
+
+}  // namespace erlvlm::train

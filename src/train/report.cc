@@ -1,0 +1,228 @@
+// `erlvlm report`: pictures of runs, drawn by gnuplot from the runs' metrics.csv,
+// expert_reward.csv and run.json. Data files and the gnuplot script stay next to the PNGs, so a
+// figure can be restyled and redrawn.
+#include <algorithm>
+#include <cmath>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <sstream>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+#include "erlvlm/train/train.h"
+
+namespace erlvlm::train {
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Table {
+  std::vector<std::string> columns;
+  std::vector<std::vector<double>> rows;
+  int col(const std::string& name) const {
+    auto it = std::find(columns.begin(), columns.end(), name);
+    return it == columns.end() ? -1 : static_cast<int>(it - columns.begin());
+  }
+};
+
+std::vector<std::string> split(const std::string& line) {
+  std::vector<std::string> out;
+  std::stringstream s(line);
+  std::string cell;
+  while (std::getline(s, cell, ',')) out.push_back(cell);
+  if (!line.empty() && line.back() == ',') out.emplace_back();
+  return out;
+}
+
+Table read_csv(const fs::path& path) {
+  std::ifstream in(path);
+  if (!in) throw Error("cannot read " + path.string());
+  Table t;
+  std::string line;
+  if (!std::getline(in, line)) throw Error(path.string() + " is empty");
+  t.columns = split(line);
+  int n = 1;
+  while (std::getline(in, line)) {
+    ++n;
+    if (line.empty()) continue;
+    auto cells = split(line);
+    std::vector<double> row;
+    for (const auto& c : cells) {
+      if (c.empty()) {
+        row.push_back(NAN);
+        continue;
+      }
+      try {
+        row.push_back(std::stod(c));
+      } catch (const std::exception&) {
+        throw Error(path.string() + ":" + std::to_string(n) + ": not a number: " + c);
+      }
+    }
+    row.resize(t.columns.size(), NAN);
+    t.rows.push_back(row);
+  }
+  return t;
+}
+
+std::string num(double v) {
+  if (std::isnan(v)) return "NaN";
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+std::string quoted(std::string s) {
+  for (auto& c : s)
+    if (c == '"' || c == '\\') c = '_';
+  return "\"" + s + "\"";
+}
+
+}  // namespace
+
+std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, const std::string& out_dir) {
+  if (run_dirs.empty()) throw Error("report: no run directories given");
+  struct Run {
+    std::string name;
+    fs::path dir;
+    Table metrics;
+    nlohmann::json info;
+  };
+  std::vector<Run> runs;
+  for (const auto& d : run_dirs) {
+    Run r;
+    r.dir = d;
+    r.name = fs::path(d).filename().string();
+    if (r.name.empty()) r.name = fs::path(d).parent_path().filename().string();
+    if (!fs::exists(r.dir / "metrics.csv")) throw Error(d + " holds no metrics.csv (not a run directory?)");
+    r.metrics = read_csv(r.dir / "metrics.csv");
+    if (r.metrics.col("step") < 0 || r.metrics.col("eval_success") < 0)
+      throw Error((r.dir / "metrics.csv").string() + " lacks the step / eval_success columns");
+    if (fs::exists(r.dir / "run.json")) r.info = nlohmann::json::parse(read_file((r.dir / "run.json").string()));
+    runs.push_back(std::move(r));
+  }
+  fs::create_directories(out_dir);
+  fs::path out(out_dir);
+  std::vector<std::string> files;
+  std::string gp = "set terminal pngcairo size 900,560 noenhanced font 'DejaVu Sans,11'\nset datafile missing 'NaN'\n"
+                   "set key outside right top\nset grid\n";
+
+  // 1. Success rate over steps: every run, plus mean and min..max band over runs at common steps.
+  {
+    std::string dat;
+    std::map<double, std::vector<double>> by_step;
+    for (const auto& r : runs) {
+      int sc = r.metrics.col("step"), ec = r.metrics.col("eval_success");
+      dat += "# " + r.name + "\n";
+      for (const auto& row : r.metrics.rows) {
+        dat += num(row[sc]) + " " + num(row[ec]) + "\n";
+        if (!std::isnan(row[ec])) by_step[row[sc]].push_back(row[ec]);
+      }
+      dat += "\n\n";
+    }
+    std::string band;
+    for (const auto& [step, v] : by_step) {
+      if (v.size() != runs.size()) continue;
+      double mean = 0, sq = 0;
+      for (double x : v) mean += x;
+      mean /= v.size();
+      for (double x : v) sq += (x - mean) * (x - mean);
+      double sd = v.size() > 1 ? std::sqrt(sq / (v.size() - 1)) : 0;
+      band += num(step) + " " + num(mean) + " " + num(std::max(0.0, mean - sd)) + " " + num(std::min(1.0, mean + sd)) + "\n";
+    }
+    write_file_atomic((out / "success.dat").string(), dat);
+    write_file_atomic((out / "success_mean.dat").string(), band);
+    gp += "set output " + quoted((out / "success_rate.png").string()) +
+          "\nset title 'Evaluation success rate (deterministic policy)'\nset xlabel 'env steps'\n"
+          "set ylabel 'success rate'\nset yrange [-0.02:1.02]\nplot ";
+    if (runs.size() > 1)
+      gp += quoted((out / "success_mean.dat").string()) +
+            " using 1:3:4 with filledcurves fillstyle transparent solid 0.2 lc rgb 'gray40' title 'mean +- sd', " +
+            quoted((out / "success_mean.dat").string()) + " using 1:2 with lines lw 3 lc rgb 'black' title 'mean', ";
+    for (size_t i = 0; i < runs.size(); ++i)
+      gp += quoted((out / "success.dat").string()) + " index " + std::to_string(i) + " using 1:2 with linespoints title " +
+            quoted(runs[i].name) + (i + 1 < runs.size() ? ", " : "\n");
+    gp += "set yrange [*:*]\n";
+    files.push_back((out / "success_rate.png").string());
+  }
+
+  // 2. Rating distribution over time, one picture per run.
+  for (const auto& r : runs) {
+    std::vector<int> cols;
+    std::vector<std::string> names;
+    std::vector<std::string> labels;
+    if (r.info.contains("rating_labels")) labels = r.info["rating_labels"].get<std::vector<std::string>>();
+    for (size_t c = 0; c < r.metrics.columns.size(); ++c) {
+      const auto& name = r.metrics.columns[c];
+      if (name.rfind("rated_", 0) == 0) {
+        size_t k = std::stoul(name.substr(6));
+        cols.push_back(static_cast<int>(c));
+        names.push_back(k < labels.size() ? labels[k] : name);
+      } else if (name.rfind("pref_", 0) == 0) {
+        cols.push_back(static_cast<int>(c));
+        names.push_back(name);
+      }
+    }
+    if (cols.empty()) continue;
+    fs::path dat = out / ("ratings_" + r.name + ".dat");
+    std::string text;
+    int sc = r.metrics.col("step");
+    for (const auto& row : r.metrics.rows) {
+      text += num(row[sc]);
+      for (int c : cols) text += " " + num(row[c]);
+      text += "\n";
+    }
+    write_file_atomic(dat.string(), text);
+    fs::path png = out / ("ratings_" + r.name + ".png");
+    gp += "set output " + quoted(png.string()) + "\nset title " + quoted("Ratings received so far by class: " + r.name) +
+          "\nset xlabel 'env steps'\nset ylabel 'rated segments'\nplot ";
+    for (size_t i = 0; i < cols.size(); ++i)
+      gp += quoted(dat.string()) + " using 1:" + std::to_string(i + 2) + " with linespoints lw 2 title " + quoted(names[i]) +
+            (i + 1 < cols.size() ? ", " : "\n");
+    files.push_back(png.string());
+  }
+
+  // 3. Learned reward along an expert trajectory against ground-truth progress (paper fig. 15).
+  std::vector<std::pair<std::string, fs::path>> curves;
+  for (const auto& r : runs) {
+    fs::path csv = r.dir / "expert_reward.csv";
+    if (!fs::exists(csv)) continue;
+    Table t = read_csv(csv);
+    int lc = t.col("learned_reward"), pc = t.col("progress"), tc = t.col("t");
+    if (lc < 0 || pc < 0 || tc < 0) continue;
+    double lo = INFINITY, hi = -INFINITY;
+    for (const auto& row : t.rows)
+      if (!std::isnan(row[lc])) lo = std::min(lo, row[lc]), hi = std::max(hi, row[lc]);
+    if (!(hi >= lo)) continue;  // env-reward run: no learned reward
+    std::string text;
+    for (const auto& row : t.rows)
+      text += num(row[tc]) + " " + num(row[pc]) + " " + num(hi > lo ? (row[lc] - lo) / (hi - lo) : 0.0) + "\n";
+    fs::path dat = out / ("expert_" + r.name + ".dat");
+    write_file_atomic(dat.string(), text);
+    curves.emplace_back(r.name, dat);
+  }
+  if (!curves.empty()) {
+    fs::path png = out / "expert_reward.png";
+    gp += "set output " + quoted(png.string()) +
+          "\nset title 'Learned reward along an expert trajectory (min-max normalised) vs ground-truth progress'\n"
+          "set xlabel 'expert step'\nset ylabel 'normalised value'\nset yrange [-0.02:1.02]\nplot " +
+          quoted(curves[0].second.string()) + " using 1:2 with lines lw 3 lc rgb 'black' title 'ground-truth progress'";
+    for (const auto& [name, dat] : curves)
+      gp += ", " + quoted(dat.string()) + " using 1:3 with lines lw 2 title " + quoted("learned reward: " + name);
+    gp += "\n";
+    files.push_back(png.string());
+  }
+
+  fs::path script = out / "report.gp";
+  write_file_atomic(script.string(), gp);
+  std::string cmd = "gnuplot " + quoted(script.string()) + " 2> " + quoted((out / "gnuplot.log").string());
+  int rc = std::system(cmd.c_str());
+  if (rc != 0)
+    throw Error("gnuplot failed (exit " + std::to_string(rc) + "); see " + (out / "gnuplot.log").string() +
+                " (is gnuplot installed? apt-get install gnuplot-nox)");
+  return files;
+}
+
+}  // namespace erlvlm::train

@@ -1,0 +1,105 @@
+// The train command's settings: every module's keys plus the loop's own (reference names).
+#include <algorithm>
+#include <set>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/env/env.h"
+#include "erlvlm/reward/config.h"
+#include "erlvlm/teacher/teacher.h"
+#include "erlvlm/train/train.h"
+
+namespace erlvlm::train {
+
+ConfigSchema train_config_schema() {
+  ConfigSchema s;
+  s.merge(env::env_config_schema()).merge(teacher::teacher_config_schema()).merge(reward::reward_config_schema());
+  s.add_string("method", "erl-vlm",
+               "erl-vlm (MAE + stratified + class weights) | rbrl (CE, uniform batches) | rl-vlm-f "
+               "(preferences) | env-reward (the task's reward, no teacher); explicit reward_loss, "
+               "batch_stratify, weighting_loss override the method's choice",
+               {"erl-vlm", "rbrl", "rl-vlm-f", "env-reward"})
+      .add_int("num_train_steps", 1000000, "env steps of the whole run")
+      .add_int("num_seed_steps", 1000, "uniformly random actions at the start")
+      .add_int("num_unsup_steps", 9000, "PEBBLE unsupervised steps (state-entropy reward) after the seed steps")
+      .add_int("num_interact", 5000, "K: env steps between rating sessions")
+      .add_int("reward_batch", 50, "N: segments (rl-vlm-f: pairs) rated per session")
+      .add_int("max_feedback", 10000, "query budget of the run (segments or pairs asked)")
+      .add_int("segment", 1, "H: frames per rated segment (consecutive frames of one episode)")
+      .add_int("reset_update", 100, "gradient steps right after the critic reset (first session)")
+      .add_int("knn_k", 5, "k of the state-entropy k-NN")
+      .add_int("eval_frequency", 10000, "env steps between evaluations (a metrics row each)")
+      .add_int("num_eval_episodes", 10, "E: episodes per evaluation (deterministic policy)")
+      .add_int("save_interval", 10000, "checkpoint at the first episode end after every this many steps")
+      .add_int("replay_capacity", 0, "replay buffer slots (0 = num_train_steps)")
+      .add_bool("store_frames", true,
+                "keep each step's frame (uint8, image_size^2 x 3 bytes); false: keep only the "
+                "simulator state and re-render frames for sessions and relabelling")
+      .add_double("progress_goal", 0.0,
+                  "the env progress value of a finished task; ground-truth progress is rescaled "
+                  "to [0, 1] between the episode's start value and this (synthetic teacher, plots)")
+      .add_int("sac.hidden", 256, "SAC actor/critic hidden width")
+      .add_int("sac.layers", 3, "SAC hidden layers")
+      .add_int("sac.batch_size", 512, "SAC batch size")
+      .add_double("sac.lr", 3e-4, "SAC learning rate (actor, critic, temperature)")
+      .add_double("sac.init_temperature", 0.1, "SAC initial temperature")
+      .add_int("reward_infer_batch", 256, "frames per batch when relabelling")
+      .add_bool("progress", true, "live progress line on stderr");
+  return s;
+}
+
+std::vector<std::string> map_overrides(const std::vector<std::string>& overrides) {
+  std::vector<std::string> out;
+  for (const auto& o : overrides) {
+    if (o.rfind("teacher=", 0) == 0)
+      out.push_back("teacher.kind=" + o.substr(8));
+    else
+      out.push_back(o);
+  }
+  return out;
+}
+
+namespace {
+void check_positive(const Config& c, const std::string& key, int64_t min = 1) {
+  if (c.get_int(key) < min)
+    throw Error(key + " must be >= " + std::to_string(min) + ", got " + std::to_string(c.get_int(key)));
+}
+}  // namespace
+
+Config resolve_train_config(const std::vector<std::string>& yaml_files, const std::vector<std::string>& overrides) {
+  Config c = Config::resolve(train_config_schema(), yaml_files, map_overrides(overrides));
+  c.set("task", env::canonical_task_name(c.get_string("task")), "task");
+  const std::string& method = c.get_string("method");
+  if (method == "rbrl") {
+    if (!c.is_set("reward_loss")) c.set("reward_loss", "ce", "method=rbrl");
+    if (!c.is_set("batch_stratify")) c.set("batch_stratify", "false", "method=rbrl");
+    if (!c.is_set("weighting_loss")) c.set("weighting_loss", "false", "method=rbrl");
+  }
+  if (!c.is_set("teacher.seed")) c.set("teacher.seed", std::to_string(c.get_int("seed")), "seed");
+  for (const char* k : {"num_train_steps", "num_interact", "reward_batch", "segment", "eval_frequency",
+                        "num_eval_episodes", "save_interval", "reset_update", "sac.hidden", "sac.layers",
+                        "sac.batch_size", "knn_k", "reward_infer_batch"})
+    check_positive(c, k);
+  for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity"}) check_positive(c, k, 0);
+  if (c.get_int("num_seed_steps") + c.get_int("num_unsup_steps") < 1)
+    throw Error("num_seed_steps + num_unsup_steps must be >= 1 (the first rating session needs stored steps)");
+  if (c.get_int("segment") > c.get_int("max_episode_steps"))
+    throw Error("segment (" + std::to_string(c.get_int("segment")) + ") is longer than an episode (max_episode_steps=" +
+                std::to_string(c.get_int("max_episode_steps")) + ")");
+  if (method != "env-reward" && c.get_string("reward_net") != "cnn")
+    throw Error("reward_net=" + c.get_string("reward_net") + ": erlvlm train learns from images (reward_net=cnn)");
+  if (method != "env-reward" && c.get_int("image_size") < 47)
+    throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(c.get_int("image_size")));
+  teacher::resolve_labels(c);  // labels agree with num_ratings
+  return c;
+}
+
+bool resume_may_change(const std::string& key) {
+  static const std::set<std::string> keys = {
+      "num_train_steps", "eval_frequency", "num_eval_episodes", "save_interval", "threads", "progress",
+      "reward_infer_batch", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
+      "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
+      "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url"};
+  return keys.count(key) > 0;
+}
+
+}  // namespace erlvlm::train

@@ -1,0 +1,2 @@
+erlvlm_add_test_suite(test_train SOURCES train_test.cc LIBS erlvlm_train)
+target_precompile_headers(test_train REUSE_FROM erlvlm_rl)

@@ -1,0 +1,251 @@
+// The online loop end to end on tiny settings: every method, determinism, kill-and-resume
+// against a local OpenAI-compatible server (counting requests), bad input, the report.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <set>
+#include <sstream>
+
+#include "../teacher/fake_vlm.h"
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+#include "erlvlm/reward/dataset.h"
+#include "erlvlm/train/train.h"
+
+namespace erlvlm::train {
+namespace {
+namespace fs = std::filesystem;
+using teacher::testing::FakeVlm;
+using teacher::testing::Recorded;
+
+fs::path scratch(const std::string& name) {
+  fs::path p = fs::path(ERLVLM_BINARY_DIR) / "test_train_runs" / name;
+  fs::remove_all(p);
+  fs::create_directories(p.parent_path());
+  return p;
+}
+
+// Tiny: 48 px, 50-step episodes, 300 steps, small nets, a budget of 24 queries.
+std::vector<std::string> tiny(std::vector<std::string> extra = {}) {
+  std::vector<std::string> o = {"task=sweep-into", "task_description=The green cube is in the hole.",
+                                "image_size=48", "max_episode_steps=50", "num_train_steps=300",
+                                "num_seed_steps=60", "num_unsup_steps=60", "num_interact=60", "reward_batch=10",
+                                "max_feedback=24", "eval_frequency=100", "num_eval_episodes=1",
+                                "save_interval=100", "reset_update=5", "sac.hidden=32", "sac.layers=2",
+                                "sac.batch_size=32", "ensemble_size=2", "reward_train_batch=16", "epochs=2",
+                                "teacher.thresholds=[0.2, 0.6]", "seed=3", "threads=1", "progress=false"};
+  for (auto& e : extra) o.push_back(std::move(e));
+  return o;
+}
+
+std::vector<std::string> lines_of(const fs::path& p) {
+  std::ifstream in(p);
+  std::vector<std::string> out;
+  std::string l;
+  while (std::getline(in, l)) out.push_back(l);
+  return out;
+}
+
+std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  std::stringstream ss(s);
+  std::string c;
+  while (std::getline(ss, c, ',')) out.push_back(c);
+  return out;
+}
+
+// metrics.csv without the wall-clock columns (wall_s, steps_per_s: the last two).
+std::vector<std::string> metrics_without_time(const fs::path& dir) {
+  std::vector<std::string> out;
+  for (auto& l : lines_of(dir / "metrics.csv")) {
+    auto cells = split(l);
+    cells.resize(cells.size() - 2);
+    std::string joined;
+    for (auto& c : cells) joined += c + ",";
+    out.push_back(joined);
+  }
+  return out;
+}
+
+// ratings.jsonl lines without the "text" (which holds nothing run-specific) are compared whole.
+TrainResult train(const fs::path& dir, const std::vector<std::string>& overrides, bool resume = false,
+                  int64_t stop_after = 0) {
+  TrainOptions o;
+  o.run_dir = dir.string();
+  o.resume = resume;
+  o.show_progress = false;
+  o.stop_after_step = stop_after;
+  return run_training(resolve_train_config({}, overrides), o);
+}
+
+class EndToEnd : public ::testing::TestWithParam<std::string> {};
+
+TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
+  const std::string method = GetParam();
+  fs::path dir = scratch("e2e-" + method);
+  auto r = train(dir, tiny({"method=" + method}));
+  EXPECT_EQ(r.steps, 300);
+  for (const char* f : {"config.yaml", "metrics.csv", "run.json", "dataset.yaml", "ratings.jsonl",
+                        "checkpoints/latest/state.json", "checkpoints/latest/state.pt", "expert_reward.csv"})
+    EXPECT_TRUE(fs::exists(dir / f)) << f;
+  auto rows = lines_of(dir / "metrics.csv");
+  ASSERT_EQ(rows.size(), 4u);  // header + steps 100, 200, 300
+  auto header = split(rows[0]);
+  auto last = split(rows.back());
+  auto col = [&](const std::string& name) {
+    auto it = std::find(header.begin(), header.end(), name);
+    EXPECT_NE(it, header.end()) << name;
+    return last[it - header.begin()];
+  };
+  EXPECT_EQ(col("step"), "300");
+  const long queries = std::stol(col("queries_spent"));
+  const long ratings = std::stol(col("ratings"));
+  EXPECT_LE(queries, 24);
+  if (method == "env-reward") {
+    EXPECT_EQ(queries, 0);
+    EXPECT_EQ(ratings, 0);
+    return;
+  }
+  EXPECT_EQ(queries, 24);  // sessions at 120, 180, 240 (10 + 10 + 4), then the budget is spent
+  EXPECT_EQ(col("sessions"), "3");
+  // rl-vlm-f: a fit needs one sure preference (random early steps often tie: unsure).
+  if (method != "rl-vlm-f" || col("pref_unsure") != col("ratings")) EXPECT_FALSE(col("reward_acc").empty());
+  EXPECT_EQ(col("teacher_acc"), method == "rl-vlm-f" ? col("teacher_acc") : "1");
+  long sum = 0;
+  for (size_t i = 0; i < header.size(); ++i)
+    if (header[i].rfind("rated_", 0) == 0 || header[i].rfind("pref_", 0) == 0) sum += std::stol(last[i]);
+  EXPECT_EQ(sum, ratings);
+  EXPECT_EQ(ratings + std::stol(col("queries_failed")), queries);
+  if (method == "rl-vlm-f") {
+    EXPECT_EQ(static_cast<long>(lines_of(dir / "preferences.jsonl").size()), ratings);
+  } else {
+    EXPECT_EQ(static_cast<long>(lines_of(dir / "ratings.jsonl").size()), ratings);
+    // The run's ratings are a rating dataset `erlvlm reward fit --data` reads.
+    auto data = reward::load_rating_dataset(dir.string(), false);
+    EXPECT_EQ(static_cast<long>(data.entries.size()), ratings);
+    auto frames = reward::load_frames(data, 48, 1);
+    EXPECT_EQ(frames.size(0), ratings);
+  }
+  if (method == "erl-vlm") {
+    auto files = write_report({dir.string()}, (dir / "report").string());
+    for (const auto& f : files) EXPECT_GT(fs::file_size(f), 1000u) << f;
+    EXPECT_EQ(files.size(), 3u);  // success rate, ratings, expert reward
+    auto ev = evaluate_run(dir.string(), EvalOptions{1, (dir / "frames").string(), false});
+    EXPECT_EQ(ev.checkpoint_step, 300);
+    EXPECT_TRUE(fs::exists(dir / "frames" / "episode_000" / "frame_0049.png"));
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward"),
+                         [](const auto& info) {
+                           std::string n = info.param;
+                           for (auto& c : n)
+                             if (c == '-') c = '_';
+                           return n;
+                         });
+
+TEST(Train, SameSeedAndConfigGiveTheSameMetrics) {
+  fs::path a = scratch("det-a"), b = scratch("det-b");
+  auto o = tiny({"teacher.accuracy=0.7", "segment=2"});
+  train(a, o);
+  train(b, o);
+  EXPECT_EQ(metrics_without_time(a), metrics_without_time(b));
+  EXPECT_EQ(lines_of(a / "ratings.jsonl"), lines_of(b / "ratings.jsonl"));
+  fs::path c = scratch("det-c");
+  auto o2 = o;
+  o2.push_back("seed=4");
+  train(c, o2);
+  EXPECT_NE(lines_of(a / "ratings.jsonl"), lines_of(c / "ratings.jsonl"));
+}
+
+// A local OpenAI-compatible VLM whose answers depend only on the request's content, so an
+// uninterrupted run and a killed-and-resumed one hear the same answers.
+FakeVlm::Handler content_answers() {
+  return [](const Recorded& r, int) {
+    static const char* labels[] = {"Bad", "Average", "Good"};
+    size_t h = std::hash<std::string>{}(r.body.dump());
+    if (r.has_image) return teacher::testing::openai_text(std::string("The cube looks ") + labels[h % 3] + ".");
+    return teacher::testing::openai_text(labels[h % 3]);
+  };
+}
+
+std::vector<std::string> vlm(const std::string& url) {
+  setenv("ERLVLM_TRAIN_TEST_KEY", "sk-train-test", 1);
+  return tiny({"teacher=openai", "teacher.base_url=" + url, "teacher.model=test-vlm",
+               "teacher.api_key_env=ERLVLM_TRAIN_TEST_KEY", "teacher.concurrency=1", "teacher.timeout_s=5"});
+}
+
+TEST(Train, KilledRunResumesWithoutAskingAgain) {
+  fs::path whole = scratch("resume-whole"), killed = scratch("resume-killed");
+  int whole_requests;
+  {
+    FakeVlm server(content_answers());
+    train(whole, vlm(server.url()));
+    whole_requests = server.count();
+  }
+  ASSERT_GT(whole_requests, 0);
+  FakeVlm server(content_answers());
+  auto o = vlm(server.url());
+  // Stop at step 250 (as a kill would): the last checkpoint is at step 200, and the session at
+  // step 240 has already been asked and written to ratings.jsonl.
+  train(killed, o, false, 250);
+  const int killed_requests = server.count();
+  auto killed_ratings = lines_of(killed / "ratings.jsonl");
+  EXPECT_EQ(std::stol(nlohmann::json::parse(read_file((killed / "checkpoints/latest/state.json").string()))["step"]
+                          .dump()),
+            200);
+  EXPECT_TRUE(fs::exists(killed / "answers"));
+  train(killed, o, true);
+  // No query asked twice: the session re-run after the checkpoint is answered from the store.
+  EXPECT_EQ(server.count(), whole_requests);
+  EXPECT_GT(server.count(), 0);
+  EXPECT_LT(killed_requests, whole_requests + 1);
+  auto resumed_ratings = lines_of(killed / "ratings.jsonl");
+  ASSERT_GE(resumed_ratings.size(), killed_ratings.size());
+  for (size_t i = 0; i < killed_ratings.size(); ++i) EXPECT_EQ(resumed_ratings[i], killed_ratings[i]) << i;
+  // The step counter and every RNG stream were restored: the resumed run is the uninterrupted one.
+  EXPECT_EQ(resumed_ratings, lines_of(whole / "ratings.jsonl"));
+  EXPECT_EQ(metrics_without_time(killed), metrics_without_time(whole));
+}
+
+TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
+  auto expect_error = [](const std::function<void()>& f, const std::string& needle) {
+    try {
+      f();
+      ADD_FAILURE() << "no error; expected one mentioning " << needle;
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+      EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
+    }
+  };
+  expect_error([] { resolve_train_config({}, tiny({"method=magic"})); }, "method");
+  expect_error([] { resolve_train_config({}, tiny({"num_train_step=5"})); }, "num_train_step");
+  expect_error([] { resolve_train_config({}, tiny({"task=pick-place"})); }, "pick-place");
+  fs::path dir = scratch("bad-input");
+  train(dir, tiny({"num_train_steps=100", "method=env-reward"}));
+  const std::string config_before = read_file((dir / "config.yaml").string());
+  const std::string metrics_before = read_file((dir / "metrics.csv").string());
+  expect_error([&] { train(dir, tiny({"num_train_steps=100"})); }, "already holds a run");
+  expect_error([&] { train(dir, tiny({"num_train_steps=100", "method=env-reward", "reward_loss=ce"}), true); },
+               "reward_loss");
+  EXPECT_EQ(read_file((dir / "config.yaml").string()), config_before);
+  EXPECT_EQ(read_file((dir / "metrics.csv").string()), metrics_before);
+  // A preset names its task through the env's task key; the quick presets resolve.
+  for (const char* p : {"sweep-into-quick", "drawer-open-quick", "soccer-quick", "sweep-into", "drawer-open", "soccer"}) {
+    auto c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + p + ".yaml"}, {});
+    EXPECT_FALSE(c.get_string("task_description").empty()) << p;
+  }
+}
+
+TEST(Train, ResumeMayExtendTheRun) {
+  fs::path dir = scratch("extend");
+  train(dir, tiny({"num_train_steps=200", "method=env-reward"}));
+  auto r = train(dir, tiny({"num_train_steps=300", "method=env-reward"}), true);
+  EXPECT_EQ(r.steps, 300);
+  EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 4u);
+}
+
+}  // namespace
+}  // namespace erlvlm::train
