@@ -1,6 +1,12 @@
 // The online loop end to end on tiny settings: every method, determinism, kill-and-resume
 // against a local OpenAI-compatible server (counting requests), bad input, the report.
 #include <gtest/gtest.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <thread>
 
 #include <filesystem>
 #include <fstream>
@@ -208,6 +214,69 @@ TEST(Train, KilledRunResumesWithoutAskingAgain) {
   // The step counter and every RNG stream were restored: the resumed run is the uninterrupted one.
   EXPECT_EQ(resumed_ratings, lines_of(whole / "ratings.jsonl"));
   EXPECT_EQ(metrics_without_time(killed), metrics_without_time(whole));
+}
+
+std::string erlvlm_binary() { return std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm"; }
+
+// The command line, killed with SIGKILL once its first checkpoint exists, then resumed.
+TEST(TrainCli, KillNineThenResume) {
+  fs::path dir = scratch("kill9");
+  std::vector<std::string> args = {erlvlm_binary(), "train", "--config",
+                                   std::string(ERLVLM_SOURCE_DIR) + "/configs/sweep-into-quick.yaml",
+                                   "--run-dir", dir.string(), "--quiet"};
+  for (auto& o : tiny({"num_train_steps=600", "save_interval=50"})) args.push_back(o);
+  pid_t pid = fork();
+  ASSERT_GE(pid, 0);
+  if (pid == 0) {
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    freopen("/dev/null", "w", stderr);
+    freopen("/dev/null", "w", stdout);
+    execv(argv[0], argv.data());
+    _exit(127);
+  }
+  // Kill once the run is past its first rating session and its second checkpoint.
+  auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+  int status = 0;
+  bool exited = false;
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (waitpid(pid, &status, WNOHANG) == pid) {
+      exited = true;
+      break;
+    }
+    if (fs::exists(dir / "ratings.jsonl") && fs::file_size(dir / "ratings.jsonl") > 0 &&
+        fs::exists(dir / "checkpoints/latest/state.json"))
+      break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  if (!exited) {
+    kill(pid, SIGKILL);
+    waitpid(pid, &status, 0);
+  }
+  ASSERT_TRUE(WIFSIGNALED(status)) << "the run ended before it could be killed";
+  auto killed = lines_of(dir / "ratings.jsonl");
+  std::string cmd = erlvlm_binary() + " train --resume " + dir.string() + " --quiet > /dev/null 2> " +
+                    (dir.string() + ".err");
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << read_file(dir.string() + ".err");
+  auto resumed = lines_of(dir / "ratings.jsonl");
+  ASSERT_GE(resumed.size(), killed.size());
+  for (size_t i = 0; i < killed.size(); ++i) EXPECT_EQ(resumed[i], killed[i]) << i;
+  auto rows = lines_of(dir / "metrics.csv");
+  EXPECT_EQ(rows.size(), 7u);  // header + 100 .. 600
+  EXPECT_EQ(split(rows.back())[0], "600");
+}
+
+TEST(TrainCli, UnknownMethodIsOneLineAndExitTwo) {
+  fs::path dir = scratch("cli-bad");
+  std::string cmd = erlvlm_binary() + " train --config " + ERLVLM_SOURCE_DIR + "/configs/sweep-into-quick.yaml --run-dir " +
+                    dir.string() + " method=magic 2> " + dir.string() + ".err";
+  int rc = std::system(cmd.c_str());
+  EXPECT_EQ(WEXITSTATUS(rc), 2);
+  auto err = lines_of(dir.string() + ".err");
+  ASSERT_EQ(err.size(), 1u);
+  EXPECT_NE(err[0].find("method"), std::string::npos) << err[0];
+  EXPECT_FALSE(fs::exists(dir));
 }
 
 TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
