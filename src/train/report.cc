@@ -206,7 +206,7 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
   if (!curves.empty()) {
     fs::path png = out / "expert_reward.png";
     gp += "set output " + quoted(png.string()) +
-          "\nset title 'Learned reward along an expert trajectory (min-max normalised) vs ground-truth progress'\n"
+          "\nset title 'Learned reward (min-max normalised) along an expert episode'\n"
           "set xlabel 'expert step'\nset ylabel 'normalised value'\nset yrange [-0.02:1.02]\nplot " +
           quoted(curves[0].second.string()) + " using 1:2 with lines lw 3 lc rgb 'black' title 'ground-truth progress'";
     for (const auto& [name, dat] : curves)
