@@ -934,6 +934,13 @@ Config load_run_config(const std::string& run_dir) {
 
 TrainResult run_training(const Config& config, const TrainOptions& options) {
   if (options.run_dir.empty()) throw Error("no run directory given");
+  const fs::path dir(options.run_dir);
+  // Checked before anything is built (a VLM teacher creates its answer store folder).
+  if (!options.resume && (fs::exists(dir / "config.yaml") || fs::exists(dir / "checkpoints")))
+    throw Error(options.run_dir + " already holds a run; resume it with --resume " + options.run_dir +
+                " or choose another --run-dir");
+  if (options.resume && !fs::exists(dir / "config.yaml"))
+    throw Error(options.run_dir + " holds no run (no config.yaml) to resume");
   Loop loop(config, options);
   return loop.run();
 }
