@@ -224,6 +224,7 @@ class Loop {
   std::vector<int64_t> class_counts_;
   std::map<std::string, int64_t> failures_;
   double reward_acc_ = NAN, wall_before_ = 0;
+  double r_shift_ = 0, r_scale_ = 1;  // reward_normalize: r = (raw - shift) * scale
   // Training episodes since the last metrics row.
   int64_t row_episodes_ = 0, row_successes_ = 0;
   double row_learned_ = 0, row_true_ = 0;
@@ -493,6 +494,12 @@ void Loop::relabel() {
         return ensemble_->mean_rewards(frames, batch);
       },
       batch);
+  if (config_.get_bool("reward_normalize") && buffer_->size() > 1) {
+    auto r = buffer_->rewards();  // a view: normalised in place
+    r_shift_ = r.mean().item<double>();
+    r_scale_ = 1.0 / std::max(r.std().item<double>(), 1e-6);
+    r.sub_(r_shift_).mul_(r_scale_);
+  }
 }
 
 EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show) {
@@ -650,6 +657,7 @@ void Loop::save_checkpoint() {
   j["reward_acc"] = std::isnan(reward_acc_) ? json(nullptr) : json(reward_acc_);
   j["wall_s"] = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   j["row"] = {row_episodes_, row_successes_, row_learned_, row_true_};
+  j["reward_norm"] = {r_shift_, r_scale_};
   j["action_rng"] = rng_text(action_rng_);
   j["sample_rng"] = rng_text(sample_rng_);
   j["agent_rng"] = rng_text(agent_->rng());
@@ -711,6 +719,8 @@ void Loop::load_checkpoint(const fs::path& dir) {
   row_successes_ = j["row"][1];
   row_learned_ = j["row"][2];
   row_true_ = j["row"][3];
+  r_shift_ = j["reward_norm"][0];
+  r_scale_ = j["reward_norm"][1];
   rng_from_text(action_rng_, j["action_rng"]);
   rng_from_text(sample_rng_, j["sample_rng"]);
   rng_from_text(agent_->rng(), j["agent_rng"]);
@@ -862,7 +872,7 @@ TrainResult Loop::run() {
     if (learned()) {
       uint8_t* dst = store_frames_ ? store_.frames.data_ptr<uint8_t>() + slot * chw.size() : chw.data();
       image_to_chw(env_->render(), image_size_, dst);
-      r = reward_of_frame(dst);
+      r = static_cast<float>((reward_of_frame(dst) - r_shift_) * r_scale_);
       auto s = env_->state();
       std::copy(s.begin(), s.end(), store_.states.data_ptr<double>() + slot * state_dim_);
     }

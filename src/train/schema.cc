@@ -42,6 +42,9 @@ ConfigSchema train_config_schema() {
       .add_int("sac.batch_size", 512, "SAC batch size")
       .add_double("sac.lr", 3e-4, "SAC learning rate (actor, critic, temperature)")
       .add_double("sac.init_temperature", 0.1, "SAC initial temperature")
+      .add_bool("reward_normalize", false,
+                "standardise the learned reward over the replay buffer at each relabelling (mean 0, "
+                "std 1) and apply the same affine map to new steps; not in the paper")
       .add_int("reward_infer_batch", 256, "frames per batch when relabelling")
       .add_bool("progress", true, "live progress line on stderr");
   return s;

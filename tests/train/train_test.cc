@@ -180,7 +180,7 @@ FakeVlm::Handler content_answers() {
 std::vector<std::string> vlm(const std::string& url) {
   setenv("ERLVLM_TRAIN_TEST_KEY", "sk-train-test", 1);
   return tiny({"teacher=openai", "teacher.base_url=" + url, "teacher.model=test-vlm",
-               "teacher.api_key_env=ERLVLM_TRAIN_TEST_KEY", "teacher.concurrency=1", "teacher.timeout_s=5"});
+               "teacher.api_key_env=ERLVLM_TRAIN_TEST_KEY", "teacher.concurrency=1", "teacher.timeout_s=5", "reward_normalize=true"});
 }
 
 TEST(Train, KilledRunResumesWithoutAskingAgain) {
