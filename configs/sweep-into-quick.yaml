@@ -1,0 +1,8 @@
+# sweep-into, quick: 30,000 steps in about 10-18 minutes on a busy 2-core machine (synthetic teacher,
+# 64x64 frames kept in memory, smaller SAC, shorter episodes, a small budget). It shows the
+# reward being learned (erlvlm report: expert_reward.png); measured policy success: docs/TRAIN.md.
+# The task keys repeat configs/sweep-into.yaml (a file extends one base: the quick schedule).
+extends: quick.yaml
+task: sweep-into
+task_description: "The green cube is in the hole."
+progress_goal: 0.0            # progress is -(cube-to-hole distance): 0 when done
