@@ -3,6 +3,8 @@
 // ERLVLM_DEFAULT_MALLOC=1 runs with glibc's default allocator settings, for comparison.
 #include <benchmark/benchmark.h>
 
+#include <sys/resource.h>
+
 #include <cstdlib>
 
 #include "erlvlm/core/system.h"
@@ -12,6 +14,14 @@
 using namespace erlvlm::reward;
 
 namespace {
+
+// Minor page faults so far: fresh pages cost ~13 us each on this VM, so faults per step show
+// whether the allocator reuses memory.
+double minor_faults() {
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return static_cast<double>(usage.ru_minflt);
+}
 
 RatedSegments random_segments(int64_t n, int64_t size) {
   torch::manual_seed(0);
@@ -35,7 +45,9 @@ void BM_FitStep(benchmark::State& state) {
   std::vector<std::vector<int64_t>> batches(3, idx);
   std::vector<double> weights{1.0, 1.5, 2.0};
   trainer.step(data, batches, weights);  // warm-up: allocator, oneDNN primitives
+  const double faults_before = minor_faults();
   for (auto _ : state) benchmark::DoNotOptimize(trainer.step(data, batches, weights));
+  state.counters["faults/step"] = benchmark::Counter(minor_faults() - faults_before, benchmark::Counter::kAvgIterations);
   state.counters["segments/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
@@ -47,7 +59,9 @@ void BM_Inference(benchmark::State& state) {
   torch::manual_seed(1);
   auto images = torch::randint(0, 256, {batch, 3, 224, 224}, torch::kInt64).to(torch::kUInt8);
   ensemble.mean_rewards(images, batch);
+  const double faults_before = minor_faults();
   for (auto _ : state) benchmark::DoNotOptimize(ensemble.mean_rewards(images, batch));
+  state.counters["faults/call"] = benchmark::Counter(minor_faults() - faults_before, benchmark::Counter::kAvgIterations);
   state.counters["images/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 

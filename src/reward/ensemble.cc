@@ -7,6 +7,7 @@
 #include <cmath>
 #include <condition_variable>
 #include <memory>
+#include <numeric>
 #include <mutex>
 #include <exception>
 #include <filesystem>
@@ -48,9 +49,8 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
   conv3 = register_module("conv3", torch::nn::Conv2d(Conv2dOptions(32, 64, 3).stride(2)));
   conv4 = register_module("conv4", torch::nn::Conv2d(Conv2dOptions(64, 128, 3).stride(2)));
   for (auto* c : {&conv1, &conv2, &conv3, &conv4}) fanin_init(*c);
-  // Layout: oneDNN runs the 3-channel first layer fastest on NCHW input, the others fastest in
-  // channels-last, which also skips its reorders to and from its blocked format (about 15% of
-  // a fit step measured here). The values, and so saved models, are layout-independent.
+  // Layout: oneDNN runs these convolutions fastest channels-last, which also skips its reorders
+  // to and from its blocked format. The values, and so saved models, are layout-independent.
   torch::NoGradGuard no_grad;
   for (auto* c : {&conv1, &conv2, &conv3, &conv4})
     (*c)->weight.set_data((*c)->weight.contiguous(torch::MemoryFormat::ChannelsLast));
@@ -63,16 +63,10 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
 
 torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // In-place ReLU: a convolution's backward needs its input, not its output.
-  // conv1: channels-last in training (its output then needs no reorder, nor its gradient:
-  // fit step 2.25-3.0 s -> 1.9-2.5 s at 1 thread); NCHW in inference, faster there (350 ms
-  // against 430 ms for 256 images), with an NCHW copy of the small weight.
-  torch::Tensor h;
-  if (torch::GradMode::is_enabled())
-    h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
-  else
-    h = torch::conv2d(x, conv1->weight.contiguous(), conv1->bias, 3)
-            .relu_()
-            .contiguous(torch::MemoryFormat::ChannelsLast);
+  // Every layer channels-last, conv1 included (image_input() writes that layout directly):
+  // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
+  // time of the convolution itself.
+  auto h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
   h = conv2(h).relu_();
   h = conv3(h).relu_();
   h = conv4(h).relu_();
@@ -121,32 +115,11 @@ void RewardEnsemble::train_mode(bool on) {
   for (auto& m : modules_) m->train(on);
 }
 
-torch::Tensor RewardEnsemble::to_input(const torch::Tensor& frames, bool convert) {
-  if (frames.scalar_type() != torch::kUInt8) return frames.to(torch::kFloat32);
-  // Reuse one float buffer: fresh pages cost more than the conversion itself on this VM.
-  if (!input_buffer_.defined() || input_buffer_.sizes() != frames.sizes())
-    input_buffer_ = torch::empty(frames.sizes(), torch::kFloat32);
-  if (convert) convert_input(frames, input_buffer_);
-  return input_buffer_;
-}
-
-void RewardEnsemble::convert_input(const torch::Tensor& frames, torch::Tensor& into) {
-  if (frames.scalar_type() != torch::kUInt8) {
-    into.copy_(frames);
-    return;
-  }
-  into.copy_(frames).mul_(1.0 / 255.0);
-}
-
 torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
   if (frames.scalar_type() == torch::kUInt8) {
-    // Autograd may keep the input alive: give it its own tensor, not the shared buffer.
-    // uint8 * scalar promotes to float in one pass (to() then mul_() would be two).
-    // Images channels-last as uint8 (a cheap byte transpose), then the float pass keeps it.
-    auto f = frames.dim() == 4 && torch::GradMode::is_enabled()
-                 ? frames.contiguous(torch::MemoryFormat::ChannelsLast)
-                 : frames;
-    return members_[member].forward(f * (1.0 / 255.0));
+    std::vector<int64_t> all(static_cast<size_t>(frames.size(0)));
+    std::iota(all.begin(), all.end(), 0);
+    return members_[member].forward(image_input(frames, all));
   }
   return members_[member].forward(frames.to(torch::kFloat32));
 }
@@ -155,17 +128,19 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
   c10::InferenceMode guard;
   const int64_t n = frames.size(0);
   auto out = torch::empty({size(), n}, torch::kFloat32);
+  const bool images = frames.scalar_type() == torch::kUInt8;
   for (int64_t start = 0; start < n; start += batch) {
-    int64_t end = std::min(n, start + batch);
-    const bool cores = spec_.kind == NetKind::Cnn && torch::get_num_threads() >= 2;
+    const int64_t end = std::min(n, start + batch);
+    const bool cores = images && spec_.kind == NetKind::Cnn && torch::get_num_threads() >= 2;
     if (cores && end - start >= 2) {
-      // One half of the chunk per core, every member on each half.
-      auto x = to_input(frames.slice(0, start, end), /*convert=*/false);
+      // One half of the chunk per core, every member on each half; each core converts its
+      // half into its slice of the one reused input buffer (sized by the first call).
+      image_input(frames, nullptr, start, end - start, input_buffer_, /*fill=*/false);
       const int64_t mid = (end - start) / 2;
       run_per_core(2, [&](int64_t k) {
         const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
-        auto part = x.slice(0, lo, hi);
-        convert_input(frames.slice(0, start + lo, start + hi), part);
+        auto part = input_buffer_.slice(0, lo, hi);
+        image_input(frames, nullptr, start + lo, hi - lo, part);
         for (int64_t m = 0; m < size(); ++m)
           out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
       });
@@ -173,10 +148,13 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       // A single image runs fastest on one core: 1.45 ms for the 3 members here, against
       // 1.6 ms on two OpenMP threads and 2.0 ms with the members spread over the cores.
       const int before = torch::get_num_threads();
-      if (cores) set_omp_threads(1);
-      auto x = to_input(frames.slice(0, start, end));
+      const bool one_core = before >= 2 && spec_.kind == NetKind::Cnn;
+      if (one_core) set_omp_threads(1);
+      // Images go through the reused buffer: fresh pages cost more than the conversion here.
+      if (images) image_input(frames, nullptr, start, end - start, input_buffer_);
+      auto x = images ? input_buffer_ : frames.slice(0, start, end).to(torch::kFloat32);
       for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
-      if (cores) set_omp_threads(before);
+      if (one_core) set_omp_threads(before);
     }
   }
   return out;
@@ -243,6 +221,61 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
     }
   }
   return ens;
+}
+
+namespace {
+// One image's three colour planes (uint8, `pixels` each) -> interleaved float pixels in [0, 1]
+// (the channels-last layout). Compiled for several x86 levels and picked at load time: the
+// AVX-512 version is ~2x the baseline's speed, near this VM's memory bandwidth.
+#if defined(__x86_64__) && defined(__GNUC__)
+__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#endif
+void planes_to_pixels(const uint8_t* __restrict red, const uint8_t* __restrict green,
+                      const uint8_t* __restrict blue, int64_t pixels, float* __restrict out) {
+  constexpr float kScale = 1.0f / 255.0f;  // the same float torch's uint8 * (1.0 / 255) uses
+  for (int64_t p = 0; p < pixels; ++p) {
+    out[3 * p] = static_cast<float>(red[p]) * kScale;
+    out[3 * p + 1] = static_cast<float>(green[p]) * kScale;
+    out[3 * p + 2] = static_cast<float>(blue[p]) * kScale;
+  }
+}
+}  // namespace
+
+void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
+                 torch::Tensor& out, bool fill) {
+  if (images.scalar_type() != torch::kUInt8 || images.dim() < 4 || images.size(-3) != 3)
+    throw Error("reward net input: expected uint8 images [N, ..., 3, S, S]");
+  const int64_t height = images.size(-2), width = images.size(-1), plane = height * width;
+  const int64_t n = images.size(0);
+  const int64_t frames_per_row = n == 0 ? 0 : images.numel() / (n * 3 * plane);
+  const std::vector<int64_t> shape{count * frames_per_row, 3, height, width};
+  if (!out.defined() || out.scalar_type() != torch::kFloat32 || out.sizes() != shape ||
+      !out.is_contiguous(torch::MemoryFormat::ChannelsLast))
+    out = torch::empty(shape, torch::TensorOptions().dtype(torch::kFloat32)
+                                  .memory_format(torch::MemoryFormat::ChannelsLast));
+  if (!fill) return;
+  for (int64_t i = 0; i < count; ++i) {
+    const int64_t row = rows ? rows[first + i] : first + i;
+    if (row < 0 || row >= n)
+      throw Error("reward net input: row " + std::to_string(row) + " outside 0.." + std::to_string(n - 1));
+  }
+  const auto source = images.contiguous();
+  const uint8_t* in = source.data_ptr<uint8_t>();
+  float* dst = out.data_ptr<float>();
+  at::parallel_for(0, count * frames_per_row, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t k = lo; k < hi; ++k) {
+      const int64_t i = k / frames_per_row, frame = k % frames_per_row;
+      const int64_t row = rows ? rows[first + i] : first + i;
+      const uint8_t* image = in + (row * frames_per_row + frame) * 3 * plane;
+      planes_to_pixels(image, image + plane, image + 2 * plane, plane, dst + k * 3 * plane);
+    }
+  });
+}
+
+torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows) {
+  torch::Tensor out;
+  image_input(images, rows.data(), 0, static_cast<int64_t>(rows.size()), out);
+  return out;
 }
 
 void set_compute_threads(int threads, int blas_threads) {

@@ -19,11 +19,14 @@ RewardTrainer::RewardTrainer(RewardEnsemble& ensemble, const FitSettings& settin
 torch::Tensor RewardTrainer::segment_returns(int64_t member, const torch::Tensor& frames,
                                              const std::vector<int64_t>& idx) {
   // frames [N, H, ...] -> the batch's frames [B*H, ...] -> per-frame rewards -> sum over H.
-  auto index = torch::tensor(idx, torch::kInt64);
-  auto batch = frames.index_select(0, index);
-  const int64_t b = batch.size(0), h = batch.size(1);
-  auto flat = batch.flatten(0, 1);
-  return ensemble_.member_rewards(member, flat).view({b, h}).sum(1);
+  const int64_t b = static_cast<int64_t>(idx.size()), h = frames.size(1);
+  torch::Tensor input;
+  if (frames.scalar_type() == torch::kUInt8) {
+    input = image_input(frames, idx);  // gathered, scaled, channels-last in one pass
+  } else {
+    input = frames.index_select(0, torch::tensor(idx, torch::kInt64)).flatten(0, 1);
+  }
+  return ensemble_.member_rewards(member, input).view({b, h}).sum(1);
 }
 
 double RewardTrainer::step(const RatedSegments& data,

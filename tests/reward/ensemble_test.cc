@@ -28,6 +28,22 @@ TEST(ImageRewardNet, ShapeMatchesThePaper) {
   EXPECT_LT(out.abs().max().item<double>(), 1.0);  // tanh
 }
 
+TEST(ImageInput, GathersScalesAndTransposesLikeTheSeparateOps) {
+  // Segments of 2 frames: [N=5, H=2, 3, 9, 7] (non-square, so height and width cannot swap).
+  torch::manual_seed(3);
+  auto segments = torch::randint(0, 256, {5, 2, 3, 9, 7}, torch::kInt64).to(torch::kUInt8);
+  const std::vector<int64_t> rows{4, 0, 4};  // repeated rows, out of order
+  auto got = image_input(segments, rows);
+  auto expected = segments.index_select(0, torch::tensor(rows)).flatten(0, 1).to(torch::kFloat32) * (1.0 / 255.0);
+  ASSERT_EQ(got.sizes(), (std::vector<int64_t>{6, 3, 9, 7}));
+  EXPECT_TRUE(got.is_contiguous(torch::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(torch::equal(got, expected));
+  // Output row i * H + frame holds frame `frame` of segment rows[i].
+  EXPECT_FLOAT_EQ(got[5][1][8][6].item<float>(), segments[4][1][1][8][6].item<uint8_t>() / 255.0f);
+  expect_error([&] { image_input(segments, std::vector<int64_t>{5}); }, {"row 5 outside 0..4"});
+  expect_error([&] { image_input(segments.to(torch::kFloat32), rows); }, {"expected uint8 images"});
+}
+
 TEST(RewardEnsemble, MeanOfMembersAndBatchedInferenceAgree) {
   NetSpec spec;
   spec.image_size = 64;
@@ -38,6 +54,9 @@ TEST(RewardEnsemble, MeanOfMembersAndBatchedInferenceAgree) {
   auto whole = ens.all_member_rewards(images, 256);
   EXPECT_TRUE(torch::allclose(members, whole, 1e-5, 1e-6));
   EXPECT_TRUE(torch::allclose(ens.mean_rewards(images), members.mean(0)));
+  // Inference and the training path (autograd on) compute the same rewards.
+  for (int64_t m = 0; m < ens.size(); ++m)
+    EXPECT_TRUE(torch::allclose(ens.member_rewards(m, images).detach(), members[m], 1e-5, 1e-6));
   EXPECT_FALSE(torch::allclose(members[0], members[1]));  // members initialised differently
 }
 

@@ -41,8 +41,9 @@ class RewardEnsemble {
   int64_t size() const { return static_cast<int64_t>(members_.size()); }
   std::vector<torch::Tensor> parameters() const;
 
-  // Per-frame rewards of member m. `frames` is uint8 [B,3,S,S] (images, scaled to [0,1] here)
-  // or float [B,D] (state-action vectors). Keeps autograd unless called under NoGradGuard.
+  // Per-frame rewards of member m. `frames` is uint8 [B,3,S,S] (images, scaled to [0,1] here),
+  // float images from image_input(), or float [B,D] (state-action vectors). Keeps autograd
+  // unless called under NoGradGuard.
   torch::Tensor member_rewards(int64_t member, const torch::Tensor& frames);
 
   // Inference, no gradient: rewards of every member [E,B] and their mean [B], in chunks of
@@ -57,14 +58,22 @@ class RewardEnsemble {
   static RewardEnsemble load(const std::string& dir);
 
  private:
-  // uint8 frames -> the reused float buffer (converted unless convert = false); float as is.
-  torch::Tensor to_input(const torch::Tensor& frames, bool convert = true);
-  static void convert_input(const torch::Tensor& frames, torch::Tensor& into);
   NetSpec spec_;
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
-  torch::Tensor input_buffer_;  // reused float buffer for uint8 -> float conversion
+  torch::Tensor input_buffer_;  // reused float input of all_member_rewards
 };
+
+// The image CNN's input: the frames of rows [first, first + count) of `images` (uint8
+// [N, ..., 3, S, S]; the dims between N and the channels are frames of one row, e.g. a
+// segment's H) written into `out` (float [count * frames, 3, S, S], channels-last, resized
+// here) scaled to [0, 1]. `rows`, when given, picks the rows instead (rows[first..]); with
+// fill = false `out` is only sized.
+// One pass: an index_select, a channels-last transpose and a float conversion took ~5x longer
+// (they each stream the whole batch through memory) - 20-40 ms of a member's 600 ms at batch 512.
+void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
+                 torch::Tensor& out, bool fill = true);
+torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows);
 
 // Sets libtorch's intra-op (OpenMP) threads and OpenBLAS's own pool; 0 = all cores.
 // Convolutions (oneDNN) run on the OpenMP threads; matrix products of MLPs on OpenBLAS's.
