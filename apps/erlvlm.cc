@@ -5,9 +5,11 @@
 #include "commands.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
+#include "erlvlm/reward/cpu_memory.h"
 
 int main(int argc, char** argv) {
   erlvlm::keep_freed_memory_for_reuse();
+  erlvlm::reward::cache_large_cpu_blocks();
   CLI::App app{"erlvlm: reinforcement learning from vision-language-model ratings (ERL-VLM)"};
   app.require_subcommand(1);
   erlvlm::cli::register_reward_commands(app);

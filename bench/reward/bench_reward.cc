@@ -1,6 +1,7 @@
 // Reward-model speed: one fit step of a 3-member ensemble at batch 512 on 224x224 images, and
 // inference at batch 1 and 256. Argument: compute threads.
-// ERLVLM_DEFAULT_MALLOC=1 runs with glibc's default allocator settings, for comparison.
+// ERLVLM_DEFAULT_MALLOC=1 runs with glibc's default allocator settings, for comparison;
+// ERLVLM_NO_BLOCK_CACHE=1 keeps glibc's freed memory (mallopt) but not libtorch's large blocks.
 #include <benchmark/benchmark.h>
 
 #include <sys/resource.h>
@@ -8,6 +9,7 @@
 #include <cstdlib>
 
 #include "erlvlm/core/system.h"
+#include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/trainer.h"
 
@@ -73,8 +75,11 @@ BENCHMARK(BM_Inference)->ArgNames({"threads", "batch"})
     ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
 
 int main(int argc, char** argv) {
-  const char* plain = std::getenv("ERLVLM_DEFAULT_MALLOC");
-  if (!plain || std::string(plain) != "1") erlvlm::keep_freed_memory_for_reuse();
+  auto set = [](const char* name) { const char* v = std::getenv(name); return v && std::string(v) == "1"; };
+  if (!set("ERLVLM_DEFAULT_MALLOC")) {
+    erlvlm::keep_freed_memory_for_reuse();
+    if (!set("ERLVLM_NO_BLOCK_CACHE")) cache_large_cpu_blocks();
+  }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();

@@ -4,6 +4,7 @@
 #include <benchmark/benchmark.h>
 
 #include "erlvlm/core/system.h"
+#include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/rl/sac.h"
 
@@ -57,6 +58,7 @@ BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
 
 int main(int argc, char** argv) {
   erlvlm::keep_freed_memory_for_reuse();
+  erlvlm::reward::cache_large_cpu_blocks();
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();
