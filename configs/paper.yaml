@@ -15,9 +15,14 @@ num_eval_episodes: 10
 save_interval: 10000
 image_size: 224
 max_episode_steps: 500
-# 224x224 frames would take 150 GB per 1M steps: keep the simulator state (~0.6 KB a step)
-# and re-render a frame when a session or a relabelling needs it (docs/TRAIN.md).
-store_frames: false
+# Frames for the reward model: the reference keeps 200,000 raw 224x224 frames (30 GB; its
+# buffer holds 200,000 steps when it learns from images, not num_train_steps). Here the same
+# 200,000-step buffer keeps them zstd-compressed (lossless, 20-23 KB each: ~4.5 GB), so relabelling
+# reads frames instead of re-rendering them (store_frames=false keeps only the simulator states,
+# 0.7 KB a step, and re-renders at ~6 ms a frame).
+replay_capacity: 200000
+store_frames: true
+compress_frames: true
 sac:
   hidden: 256
   layers: 3

@@ -12,6 +12,7 @@ PACKAGES=(
   libcpp-httplib-dev libssl-dev openssl       # VLM HTTP(S) clients and the tests' local (TLS) servers
   nlohmann-json3-dev libyaml-cpp-dev libcli11-dev libfmt-dev libspdlog-dev
   libstb-dev                                  # PNG/JPEG decode and encode
+  libzstd-dev                                 # compressed frames in the replay store
   libgtest-dev libgmock-dev libbenchmark-dev  # tests and benchmarks
   gnuplot-nox                                 # report plots
 )

@@ -25,6 +25,7 @@
 #include "erlvlm/rl/replay_buffer.h"
 #include "erlvlm/rl/sac.h"
 #include "erlvlm/teacher/teacher.h"
+#include "erlvlm/train/frame_store.h"
 #include "erlvlm/train/train.h"
 
 namespace erlvlm::train {
@@ -132,6 +133,21 @@ rl::SacSettings sac_settings_from(const Config& c) {
 }
 
 // Everything the loop keeps per stored step, indexed like the replay buffer's slots.
+// The cores go to one thread pool at a time: the CNN reward model runs on OpenMP (oneDNN), the
+// SAC and k-NN matrix products on OpenBLAS, and both pools with every core oversubscribe them.
+// So the loop runs in the policy's setting (OpenMP 1, OpenBLAS `threads`: SAC at batch 512 40-42
+// updates/s here against 30-36 on one thread) and a reward fit or relabelling switches to the
+// CNN's (OpenMP `threads`, OpenBLAS 1) while it lasts. Batch-1 reward inference at each step
+// runs on one core either way (RewardEnsemble::all_member_rewards).
+void use_policy_threads(int threads) { reward::set_compute_threads(1, threads <= 0 ? 0 : threads); }
+struct RewardModelThreads {
+  explicit RewardModelThreads(int threads) : threads(threads) { reward::set_compute_threads(threads, -1); }
+  ~RewardModelThreads() { use_policy_threads(threads); }
+  RewardModelThreads(const RewardModelThreads&) = delete;
+  RewardModelThreads& operator=(const RewardModelThreads&) = delete;
+  int threads;
+};
+
 struct StepStore {
   torch::Tensor frames;       // [cap, 3, S, S] uint8 (store_frames) or undefined
   torch::Tensor states;       // [cap, state_dim] float64: set_state + render re-renders the frame
@@ -205,6 +221,7 @@ class Loop {
   std::string method_;
   int64_t image_size_, H_, capacity_, state_dim_ = 0, num_classes_;
   bool store_frames_;
+  std::unique_ptr<CompressedFrames> packed_frames_;  // compress_frames: the frames, instead of store_.frames
   uint64_t seed_;
   std::unique_ptr<env::Env> env_, eval_env_, render_env_;
   std::unique_ptr<teacher::Teacher> vlm_teacher_, truth_;
@@ -247,7 +264,7 @@ Loop::Loop(const Config& config, const TrainOptions& options)
   seed_ = static_cast<uint64_t>(config_.get_int("seed"));
   num_classes_ = config_.get_int("num_ratings");
   class_counts_.assign(preferences() ? 3 : num_classes_, 0);
-  reward::set_compute_threads(static_cast<int>(config_.get_int("threads")));
+  use_policy_threads(static_cast<int>(config_.get_int("threads")));
 
   env_ = env::make_env(config_);
   eval_env_ = env::make_env(config_);
@@ -268,7 +285,10 @@ Loop::Loop(const Config& config, const TrainOptions& options)
     rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
     if (preferences()) pref_b_frames_ = torch::zeros_like(rated_frames_);
   }
-  if (store_frames_) store_.frames = torch::zeros({capacity_, 3, image_size_, image_size_}, torch::kUInt8);
+  if (store_frames_ && config_.get_bool("compress_frames"))
+    packed_frames_ = std::make_unique<CompressedFrames>(capacity_, 3 * image_size_ * image_size_);
+  else if (store_frames_)
+    store_.frames = torch::zeros({capacity_, 3, image_size_, image_size_}, torch::kUInt8);
   store_.states = torch::zeros({capacity_, state_dim_}, torch::kFloat64);
   store_.episode = torch::full({capacity_}, -1, torch::kInt64);
   store_.ep_step = torch::zeros({capacity_}, torch::kInt64);
@@ -299,6 +319,10 @@ std::unique_ptr<teacher::Teacher> Loop::session_teacher() {
 
 void Loop::frame_of(int64_t slot, uint8_t* chw) {
   const int64_t n = 3 * image_size_ * image_size_;
+  if (packed_frames_) {
+    packed_frames_->get(slot, chw);
+    return;
+  }
   if (store_frames_) {
     std::memcpy(chw, store_.frames.data_ptr<uint8_t>() + slot * n, n);
     return;
@@ -452,6 +476,7 @@ void Loop::preference_session() {
 void Loop::fit_reward() {
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
   if (m == 0) return;
+  RewardModelThreads threads(static_cast<int>(config_.get_int("threads")));
   reward::FitSettings fs_ = reward::fit_settings_from(config_);
   fs_.seed = seed_ * 7 + 5 + static_cast<uint64_t>(sessions_) * 104729;
   reward::RewardTrainer trainer(*ensemble_, fs_);
@@ -480,6 +505,7 @@ void Loop::fit_reward() {
 
 void Loop::relabel() {
   const int64_t batch = config_.get_int("reward_infer_batch");
+  RewardModelThreads threads(static_cast<int>(config_.get_int("threads")));
   if (!learned()) {
     buffer_->relabel([&](const torch::Tensor& slots) { return store_.true_reward.index_select(0, slots).to(torch::kFloat32); },
                      batch);
@@ -487,10 +513,18 @@ void Loop::relabel() {
   }
   buffer_->relabel(
       [&](const torch::Tensor& slots) {
-        if (store_frames_) return ensemble_->mean_rewards(store_.frames.index_select(0, slots), batch);
+        if (store_.frames.defined()) return ensemble_->mean_rewards(store_.frames.index_select(0, slots), batch);
         auto frames = torch::empty({slots.size(0), 3, image_size_, image_size_}, torch::kUInt8);
         const int64_t n = 3 * image_size_ * image_size_;
-        for (int64_t i = 0; i < slots.size(0); ++i) frame_of(slots[i].item<int64_t>(), frames.data_ptr<uint8_t>() + i * n);
+        const int64_t* slot = slots.data_ptr<int64_t>();
+        uint8_t* out = frames.data_ptr<uint8_t>();
+        if (packed_frames_) {  // decompression runs on every core; rendering has one context
+          at::parallel_for(0, slots.size(0), 16, [&](int64_t lo, int64_t hi) {
+            for (int64_t i = lo; i < hi; ++i) packed_frames_->get(slot[i], out + i * n);
+          });
+        } else {
+          for (int64_t i = 0; i < slots.size(0); ++i) frame_of(slot[i], out + i * n);
+        }
         return ensemble_->mean_rewards(frames, batch);
       },
       batch);
@@ -682,6 +716,17 @@ void Loop::load_checkpoint(const fs::path& dir) {
     buffer_->load(buf);
     store_.load(st);
   }
+  if (packed_frames_) {
+    // Compressed frames are not checkpointed (4 GB at the paper's scale): the stored simulator
+    // states re-render them exactly (set_state + render is bit-for-bit; tested in env).
+    std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+    const double* states = store_.states.data_ptr<double>();
+    for (int64_t slot = 0; slot < buffer_->size(); ++slot) {
+      render_env_->set_state(std::vector<double>(states + slot * state_dim_, states + (slot + 1) * state_dim_));
+      image_to_chw(render_env_->render(), image_size_, chw.data());
+      packed_frames_->put(slot, chw.data());
+    }
+  }
   rated_labels_ = j["labels"].get<std::vector<int64_t>>();
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
   if (learned()) {
@@ -755,6 +800,7 @@ void Loop::start_fresh_run_dir() {
            {"bytes_per_step",
             {{"replay", buffer_->bytes() / capacity_},
              {"frame", frame_bytes},
+             {"frame_kept_as", !store_frames_ ? "re-rendered from sim_state" : packed_frames_ ? "zstd (20-23 KB at 224 px)" : "raw"},
              {"sim_state", state_dim_ * 8},
              {"step_info", 8 + 8 + 8 + 1 + 8}}}};
   write_file_atomic((dir_ / "run.json").string(), run.dump(2) + "\n");
@@ -870,8 +916,9 @@ TrainResult Loop::run() {
     const double p = goal != p_start ? std::clamp((sr.info.progress - p_start) / (goal - p_start), 0.0, 1.0) : 0.0;
     float r = static_cast<float>(sr.reward);
     if (learned()) {
-      uint8_t* dst = store_frames_ ? store_.frames.data_ptr<uint8_t>() + slot * chw.size() : chw.data();
+      uint8_t* dst = store_.frames.defined() ? store_.frames.data_ptr<uint8_t>() + slot * chw.size() : chw.data();
       image_to_chw(env_->render(), image_size_, dst);
+      if (packed_frames_) packed_frames_->put(slot, dst);
       r = static_cast<float>((reward_of_frame(dst) - r_shift_) * r_scale_);
       auto s = env_->state();
       std::copy(s.begin(), s.end(), store_.states.data_ptr<double>() + slot * state_dim_);

@@ -166,6 +166,20 @@ TEST(Train, SameSeedAndConfigGiveTheSameMetrics) {
   EXPECT_NE(lines_of(a / "ratings.jsonl"), lines_of(c / "ratings.jsonl"));
 }
 
+// Compressed frames are lossless: the same ratings and metrics as raw frames, also after a kill
+// and resume (which re-renders the compressed frames from the stored simulator states).
+TEST(Train, CompressedFramesGiveTheSameRunAndSurviveResume) {
+  fs::path raw = scratch("frames-raw"), packed = scratch("frames-packed"), resumed = scratch("frames-resumed");
+  train(raw, tiny({}));
+  train(packed, tiny({"compress_frames=true"}));
+  EXPECT_EQ(metrics_without_time(packed), metrics_without_time(raw));
+  EXPECT_EQ(lines_of(packed / "ratings.jsonl"), lines_of(raw / "ratings.jsonl"));
+  train(resumed, tiny({"compress_frames=true"}), false, 250);  // checkpoint at step 200
+  train(resumed, tiny({"compress_frames=true"}), true);
+  EXPECT_EQ(metrics_without_time(resumed), metrics_without_time(raw));
+  EXPECT_EQ(lines_of(resumed / "ratings.jsonl"), lines_of(raw / "ratings.jsonl"));
+}
+
 // A local OpenAI-compatible VLM whose answers depend only on the request's content, so an
 // uninterrupted run and a killed-and-resumed one hear the same answers.
 FakeVlm::Handler content_answers() {
