@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "commands.h"
+#include "erlvlm/core/system.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/train/train.h"
 
@@ -85,12 +86,15 @@ void register_train_commands(CLI::App& app) {
 
   auto report_args = std::make_shared<std::pair<std::vector<std::string>, std::string>>();
   auto* rep = app.add_subcommand("report", "plot runs (gnuplot PNGs): success rate, ratings, learned reward");
-  rep->add_option("runs", report_args->first, "run directories (several: overlaid, mean and spread)")->required();
+  rep->add_option("runs", report_args->first,
+                  "run directories (several: grouped by task and method, mean and spread over seeds)")->required();
   rep->add_option("--out", report_args->second, "output folder (default FIRST_RUN/report)");
   rep->callback([report_args] {
     std::string out = report_args->second.empty() ? (fs::path(report_args->first[0]) / "report").string()
                                                   : report_args->second;
     for (const auto& f : train::write_report(report_args->first, out)) std::printf("%s\n", f.c_str());
+    // The numbers too: evaluation success per group (task, method) over its runs.
+    std::printf("\n%s", erlvlm::read_file((fs::path(out) / "summary.csv").string()).c_str());
   });
 }
 

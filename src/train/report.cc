@@ -109,42 +109,98 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
   std::string gp = "set terminal pngcairo size 900,560 noenhanced font 'DejaVu Sans,11'\nset datafile missing 'NaN'\n"
                    "set key outside right top\nset grid\n";
 
-  // 1. Success rate over steps: every run, plus mean and min..max band over runs at common steps.
+  // 1. Success rate over steps. Runs are grouped by task and method (run.json): each group
+  // gets its mean and a +-1 sd band over its runs (seeds) at the steps they share; with a single
+  // group every run is drawn and named, with several the runs are thin lines behind the means.
+  // summary.csv holds the numbers per group.
   {
+    auto group_of = [](const Run& r) {
+      if (!r.info.contains("task") || !r.info.contains("method")) return r.name;
+      return r.info["task"].get<std::string>() + " " + r.info["method"].get<std::string>();
+    };
+    std::vector<std::string> groups;
+    std::map<std::string, std::vector<const Run*>> members;
+    for (const auto& r : runs) {
+      const std::string g = group_of(r);
+      if (!members.count(g)) groups.push_back(g);
+      members[g].push_back(&r);
+    }
     std::string dat;
-    std::map<double, std::vector<double>> by_step;
     for (const auto& r : runs) {
       int sc = r.metrics.col("step"), ec = r.metrics.col("eval_success");
       dat += "# " + r.name + "\n";
-      for (const auto& row : r.metrics.rows) {
-        dat += num(row[sc]) + " " + num(row[ec]) + "\n";
-        if (!std::isnan(row[ec])) by_step[row[sc]].push_back(row[ec]);
-      }
+      for (const auto& row : r.metrics.rows) dat += num(row[sc]) + " " + num(row[ec]) + "\n";
       dat += "\n\n";
     }
-    std::string band;
-    for (const auto& [step, v] : by_step) {
-      if (v.size() != runs.size()) continue;
+    write_file_atomic((out / "success.dat").string(), dat);
+    auto mean_sd = [](const std::vector<double>& v) {
       double mean = 0, sq = 0;
       for (double x : v) mean += x;
       mean /= v.size();
       for (double x : v) sq += (x - mean) * (x - mean);
-      double sd = v.size() > 1 ? std::sqrt(sq / (v.size() - 1)) : 0;
-      band += num(step) + " " + num(mean) + " " + num(std::max(0.0, mean - sd)) + " " + num(std::min(1.0, mean + sd)) + "\n";
+      return std::make_pair(mean, v.size() > 1 ? std::sqrt(sq / (v.size() - 1)) : 0.0);
+    };
+    std::string summary = "group,runs,final_success_mean,final_success_sd,last3_success_mean,first_step_mean_ge_0.8\n";
+    std::vector<fs::path> bands;
+    for (size_t gi = 0; gi < groups.size(); ++gi) {
+      const auto& rs = members[groups[gi]];
+      std::map<double, std::vector<double>> by_step;
+      std::vector<double> finals, last3;
+      for (const Run* r : rs) {
+        int sc = r->metrics.col("step"), ec = r->metrics.col("eval_success");
+        std::vector<double> evals;
+        for (const auto& row : r->metrics.rows)
+          if (!std::isnan(row[ec])) by_step[row[sc]].push_back(row[ec]), evals.push_back(row[ec]);
+        if (evals.empty()) continue;
+        finals.push_back(evals.back());
+        std::vector<double> tail(evals.end() - std::min<size_t>(3, evals.size()), evals.end());
+        last3.push_back(mean_sd(tail).first);
+      }
+      std::string band;
+      double first_good = NAN;
+      for (const auto& [step, v] : by_step) {
+        if (v.size() != rs.size()) continue;
+        auto [mean, sd] = mean_sd(v);
+        if (std::isnan(first_good) && mean >= 0.8) first_good = step;
+        band += num(step) + " " + num(mean) + " " + num(std::max(0.0, mean - sd)) + " " + num(std::min(1.0, mean + sd)) + "\n";
+      }
+      fs::path path = out / (groups.size() == 1 ? std::string("success_mean.dat") : "success_mean_" + std::to_string(gi) + ".dat");
+      write_file_atomic(path.string(), band);
+      bands.push_back(path);
+      if (finals.empty()) continue;
+      auto [fm, fsd] = mean_sd(finals);
+      std::string name = groups[gi];
+      for (auto& c : name) if (c == ',') c = ';';
+      summary += name + "," + std::to_string(rs.size()) + "," + num(fm) + "," + num(fsd) + "," +
+                 num(mean_sd(last3).first) + "," + (std::isnan(first_good) ? std::string("") : num(first_good)) + "\n";
     }
-    write_file_atomic((out / "success.dat").string(), dat);
-    write_file_atomic((out / "success_mean.dat").string(), band);
+    write_file_atomic((out / "summary.csv").string(), summary);
+    files.push_back((out / "summary.csv").string());
+    const bool grouped = groups.size() > 1;
     gp += "set output " + quoted((out / "success_rate.png").string()) +
           "\nset title 'Evaluation success rate (deterministic policy)'\nset xlabel 'env steps'\n"
-          "set ylabel 'success rate'\nset yrange [-0.02:1.02]\nplot ";
-    if (runs.size() > 1)
-      gp += quoted((out / "success_mean.dat").string()) +
-            " using 1:3:4 with filledcurves fillstyle transparent solid 0.2 lc rgb 'gray40' title 'mean +- sd', " +
-            quoted((out / "success_mean.dat").string()) + " using 1:2 with lines lw 3 lc rgb 'black' title 'mean', ";
-    for (size_t i = 0; i < runs.size(); ++i)
-      gp += quoted((out / "success.dat").string()) + " index " + std::to_string(i) + " using 1:2 with linespoints title " +
-            quoted(runs[i].name) + (i + 1 < runs.size() ? ", " : "\n");
-    gp += "set yrange [*:*]\n";
+          "set ylabel 'success rate'\nset yrange [-0.02:1.02]\n" + (grouped ? "set key below\n" : "") + "plot ";
+    std::vector<std::string> parts;
+    for (size_t gi = 0; gi < groups.size(); ++gi) {
+      if (members[groups[gi]].size() < 2 && !grouped) continue;
+      const std::string colour = " lc " + std::to_string(gi + 1);
+      const std::string title = grouped ? groups[gi] : std::string("mean");
+      parts.push_back(quoted(bands[gi].string()) + " using 1:3:4 with filledcurves fillstyle transparent solid 0.15" +
+                      (grouped ? colour : std::string(" lc rgb 'gray40'")) + " notitle");
+      parts.push_back(quoted(bands[gi].string()) + " using 1:2 with lines lw 3" +
+                      (grouped ? colour : std::string(" lc rgb 'black'")) + " title " + quoted(title + " (mean +- sd)"));
+    }
+    for (size_t i = 0; i < runs.size(); ++i) {
+      std::string style = " index " + std::to_string(i) + " using 1:2 with ";
+      if (grouped) {
+        const size_t gi = std::find(groups.begin(), groups.end(), group_of(runs[i])) - groups.begin();
+        parts.push_back(quoted((out / "success.dat").string()) + style + "lines lw 1 dt 3 lc " + std::to_string(gi + 1) + " notitle");
+      } else {
+        parts.push_back(quoted((out / "success.dat").string()) + style + "linespoints title " + quoted(runs[i].name));
+      }
+    }
+    for (size_t i = 0; i < parts.size(); ++i) gp += parts[i] + (i + 1 < parts.size() ? ", " : "\n");
+    gp += std::string("set yrange [*:*]\n") + (grouped ? "set key outside right top\n" : "");
     files.push_back((out / "success_rate.png").string());
   }
 

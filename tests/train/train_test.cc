@@ -136,12 +136,46 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
   }
   if (method == "erl-vlm") {
     auto files = write_report({dir.string()}, (dir / "report").string());
-    for (const auto& f : files) EXPECT_GT(fs::file_size(f), 1000u) << f;
-    EXPECT_EQ(files.size(), 3u);  // success rate, ratings, expert reward
+    for (const auto& f : files)
+      if (fs::path(f).extension() == ".png") EXPECT_GT(fs::file_size(f), 1000u) << f;
+    EXPECT_EQ(files.size(), 4u);  // summary.csv; success rate, ratings, expert reward
     auto ev = evaluate_run(dir.string(), EvalOptions{1, (dir / "frames").string(), false});
     EXPECT_EQ(ev.checkpoint_step, 300);
     EXPECT_TRUE(fs::exists(dir / "frames" / "episode_000" / "frame_0049.png"));
   }
+}
+
+// Runs of two methods, two seeds each: the report groups them by task and method (run.json) and
+// summarises each group's evaluations.
+TEST(Report, GroupsRunsByTaskAndMethod) {
+  fs::path root = scratch("report-groups");
+  auto fake_run = [&](const std::string& name, const std::string& method, const std::vector<double>& success) {
+    fs::create_directories(root / name);
+    std::string csv = "step,eval_success\n";
+    for (size_t i = 0; i < success.size(); ++i) csv += std::to_string((i + 1) * 1000) + "," + std::to_string(success[i]) + "\n";
+    write_file_atomic((root / name / "metrics.csv").string(), csv);
+    write_file_atomic((root / name / "run.json").string(), "{\"task\": \"soccer\", \"method\": \"" + method + "\"}\n");
+    return (root / name).string();
+  };
+  auto files = write_report({fake_run("a1", "erl-vlm", {0.0, 0.6, 1.0, 1.0}), fake_run("a2", "erl-vlm", {0.2, 1.0, 1.0, 0.6}),
+                             fake_run("b1", "rbrl", {0.0, 0.0, 0.2, 0.4}), fake_run("b2", "rbrl", {0.0, 0.2, 0.2, 0.0})},
+                            (root / "report").string());
+  EXPECT_TRUE(fs::exists(root / "report" / "success_rate.png"));
+  auto summary = lines_of(root / "report" / "summary.csv");
+  ASSERT_EQ(summary.size(), 3u);
+  // erl-vlm: finals 1.0 and 0.6 (mean 0.8, sd 0.283); last three 0.867 and 0.867; the mean
+  // curve (0.1, 0.8, 1.0, 0.8) first reaches 0.8 at step 2000. rbrl never does.
+  auto a = split(summary[1]);
+  EXPECT_EQ(a[0], "soccer erl-vlm");
+  EXPECT_EQ(a[1], "2");
+  EXPECT_NEAR(std::stod(a[2]), 0.8, 1e-9);
+  EXPECT_NEAR(std::stod(a[3]), 0.282843, 1e-5);
+  EXPECT_NEAR(std::stod(a[4]), 0.866667, 1e-5);
+  EXPECT_EQ(a[5], "2000");
+  auto b = split(summary[2]);
+  EXPECT_EQ(b[0], "soccer rbrl");
+  EXPECT_NEAR(std::stod(b[2]), 0.2, 1e-9);
+  EXPECT_EQ(b.size(), 5u);  // no step reached 0.8: the last cell is empty
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward"),
