@@ -80,6 +80,9 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
     if (!c.is_set("batch_stratify")) c.set("batch_stratify", "false", "method=rbrl");
     if (!c.is_set("weighting_loss")) c.set("weighting_loss", "false", "method=rbrl");
   }
+  // RL-VLM-F's preference model is Bradley-Terry with cross-entropy; the MAE default is ERL-VLM's
+  // rating loss (with it the tiny drawer-open test's fit stayed at chance, 0.52).
+  if (method == "rl-vlm-f" && !c.is_set("reward_loss")) c.set("reward_loss", "ce", "method=rl-vlm-f");
   if (!c.is_set("teacher.seed")) c.set("teacher.seed", std::to_string(c.get_int("seed")), "seed");
   for (const char* k : {"num_train_steps", "num_interact", "reward_batch", "segment", "eval_frequency",
                         "num_eval_episodes", "save_interval", "reset_update", "sac.hidden", "sac.layers",

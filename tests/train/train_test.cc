@@ -200,6 +200,15 @@ TEST(Train, SameSeedAndConfigGiveTheSameMetrics) {
   EXPECT_NE(lines_of(a / "ratings.jsonl"), lines_of(c / "ratings.jsonl"));
 }
 
+// Each method's reward objective: rl-vlm-f's preference model is Bradley-Terry with
+// cross-entropy (as RbRL's ratings), ERL-VLM's MAE is the default; an explicit key still wins.
+TEST(Train, MethodsPickTheirLossUnlessTheKeyIsGiven) {
+  EXPECT_EQ(resolve_train_config({}, {"method=rl-vlm-f"}).get_string("reward_loss"), "ce");
+  EXPECT_EQ(resolve_train_config({}, {"method=rbrl"}).get_string("reward_loss"), "ce");
+  EXPECT_EQ(resolve_train_config({}, {"method=erl-vlm"}).get_string("reward_loss"), "mae");
+  EXPECT_EQ(resolve_train_config({}, {"method=rl-vlm-f", "reward_loss=mae"}).get_string("reward_loss"), "mae");
+}
+
 // Compressed frames are lossless: the same ratings and metrics as raw frames, also after a kill
 // and resume (which re-renders the compressed frames from the stored simulator states).
 TEST(Train, CompressedFramesGiveTheSameRunAndSurviveResume) {
