@@ -140,7 +140,9 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
       for (double x : v) sq += (x - mean) * (x - mean);
       return std::make_pair(mean, v.size() > 1 ? std::sqrt(sq / (v.size() - 1)) : 0.0);
     };
-    std::string summary = "group,runs,final_success_mean,final_success_sd,last3_success_mean,first_step_mean_ge_0.8\n";
+    std::string summary =
+        "group,runs,final_success_mean,final_success_sd,last3_success_mean,peak_mean_success,peak_step,"
+        "first_step_mean_ge_0.8\n";
     std::vector<fs::path> bands;
     for (size_t gi = 0; gi < groups.size(); ++gi) {
       const auto& rs = members[groups[gi]];
@@ -157,11 +159,12 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
         last3.push_back(mean_sd(tail).first);
       }
       std::string band;
-      double first_good = NAN;
+      double first_good = NAN, peak = NAN, peak_step = NAN;
       for (const auto& [step, v] : by_step) {
         if (v.size() != rs.size()) continue;
         auto [mean, sd] = mean_sd(v);
         if (std::isnan(first_good) && mean >= 0.8) first_good = step;
+        if (std::isnan(peak) || mean > peak) peak = mean, peak_step = step;  // a run may learn, then lose it
         band += num(step) + " " + num(mean) + " " + num(std::max(0.0, mean - sd)) + " " + num(std::min(1.0, mean + sd)) + "\n";
       }
       fs::path path = out / (groups.size() == 1 ? std::string("success_mean.dat") : "success_mean_" + std::to_string(gi) + ".dat");
@@ -172,7 +175,8 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
       std::string name = groups[gi];
       for (auto& c : name) if (c == ',') c = ';';
       summary += name + "," + std::to_string(rs.size()) + "," + num(fm) + "," + num(fsd) + "," +
-                 num(mean_sd(last3).first) + "," + (std::isnan(first_good) ? std::string("") : num(first_good)) + "\n";
+                 num(mean_sd(last3).first) + "," + num(peak) + "," + num(peak_step) + "," +
+                 (std::isnan(first_good) ? std::string("") : num(first_good)) + "\n";
     }
     write_file_atomic((out / "summary.csv").string(), summary);
     files.push_back((out / "summary.csv").string());

@@ -164,18 +164,23 @@ TEST(Report, GroupsRunsByTaskAndMethod) {
   auto summary = lines_of(root / "report" / "summary.csv");
   ASSERT_EQ(summary.size(), 3u);
   // erl-vlm: finals 1.0 and 0.6 (mean 0.8, sd 0.283); last three 0.867 and 0.867; the mean
-  // curve (0.1, 0.8, 1.0, 0.8) first reaches 0.8 at step 2000. rbrl never does.
+  // curve (0.1, 0.8, 1.0, 0.8) peaks at 1.0 at step 3000 and first reaches 0.8 at step 2000.
+  // rbrl's mean curve (0, 0.1, 0.2, 0.2) peaks at 0.2 (step 3000) and never reaches 0.8.
   auto a = split(summary[1]);
   EXPECT_EQ(a[0], "soccer erl-vlm");
   EXPECT_EQ(a[1], "2");
   EXPECT_NEAR(std::stod(a[2]), 0.8, 1e-9);
   EXPECT_NEAR(std::stod(a[3]), 0.282843, 1e-5);
   EXPECT_NEAR(std::stod(a[4]), 0.866667, 1e-5);
-  EXPECT_EQ(a[5], "2000");
+  EXPECT_NEAR(std::stod(a[5]), 1.0, 1e-9);
+  EXPECT_EQ(a[6], "3000");
+  EXPECT_EQ(a[7], "2000");
   auto b = split(summary[2]);
   EXPECT_EQ(b[0], "soccer rbrl");
   EXPECT_NEAR(std::stod(b[2]), 0.2, 1e-9);
-  EXPECT_EQ(b.size(), 5u);  // no step reached 0.8: the last cell is empty
+  EXPECT_NEAR(std::stod(b[5]), 0.2, 1e-9);
+  EXPECT_EQ(b[6], "3000");
+  EXPECT_EQ(b.size(), 7u);  // no step reached 0.8: the last cell is empty
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward"),
