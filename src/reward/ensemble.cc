@@ -7,7 +7,6 @@
 #include <cmath>
 #include <condition_variable>
 #include <memory>
-#include <numeric>
 #include <mutex>
 #include <exception>
 #include <filesystem>
@@ -117,9 +116,9 @@ void RewardEnsemble::train_mode(bool on) {
 
 torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
   if (frames.scalar_type() == torch::kUInt8) {
-    std::vector<int64_t> all(static_cast<size_t>(frames.size(0)));
-    std::iota(all.begin(), all.end(), 0);
-    return members_[member].forward(image_input(frames, all));
+    torch::Tensor input;
+    image_input(frames, nullptr, 0, frames.size(0), input);
+    return members_[member].forward(input);
   }
   return members_[member].forward(frames.to(torch::kFloat32));
 }

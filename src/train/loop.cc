@@ -132,7 +132,6 @@ rl::SacSettings sac_settings_from(const Config& c) {
   return s;
 }
 
-// Everything the loop keeps per stored step, indexed like the replay buffer's slots.
 // The cores go to one thread pool at a time: the CNN reward model runs on OpenMP (oneDNN), the
 // SAC and k-NN matrix products on OpenBLAS, and both pools with every core oversubscribe them.
 // So the loop runs in the policy's setting (OpenMP 1, OpenBLAS `threads`: SAC at batch 512 40-42
@@ -148,6 +147,7 @@ struct RewardModelThreads {
   int threads;
 };
 
+// Everything the loop keeps per stored step, indexed like the replay buffer's slots.
 struct StepStore {
   torch::Tensor frames;       // [cap, 3, S, S] uint8 (store_frames) or undefined
   torch::Tensor states;       // [cap, state_dim] float64: set_state + render re-renders the frame
@@ -194,6 +194,7 @@ class Loop {
   bool learned() const { return method_ != "env-reward"; }
   bool preferences() const { return method_ == "rl-vlm-f"; }
   void frame_of(int64_t slot, uint8_t* chw);
+  void render_slot(int64_t slot, uint8_t* chw);  // from the stored simulator state
   Image image_of(int64_t slot);
   float reward_of_frame(const uint8_t* chw);
   teacher::Segment segment_at(int64_t end_slot, std::vector<std::vector<uint8_t>>* pngs);
@@ -327,6 +328,10 @@ void Loop::frame_of(int64_t slot, uint8_t* chw) {
     std::memcpy(chw, store_.frames.data_ptr<uint8_t>() + slot * n, n);
     return;
   }
+  render_slot(slot, chw);
+}
+
+void Loop::render_slot(int64_t slot, uint8_t* chw) {
   const double* s = store_.states.data_ptr<double>() + slot * state_dim_;
   render_env_->set_state(std::vector<double>(s, s + state_dim_));
   image_to_chw(render_env_->render(), image_size_, chw);
@@ -518,13 +523,12 @@ void Loop::relabel() {
         const int64_t n = 3 * image_size_ * image_size_;
         const int64_t* slot = slots.data_ptr<int64_t>();
         uint8_t* out = frames.data_ptr<uint8_t>();
-        if (packed_frames_) {  // decompression runs on every core; rendering has one context
-          at::parallel_for(0, slots.size(0), 16, [&](int64_t lo, int64_t hi) {
-            for (int64_t i = lo; i < hi; ++i) packed_frames_->get(slot[i], out + i * n);
-          });
-        } else {
-          for (int64_t i = 0; i < slots.size(0); ++i) frame_of(slot[i], out + i * n);
-        }
+        // Decoding runs on every core; rendering has one EGL context, so it stays on this thread
+        // (a grain above the count runs inline).
+        const int64_t count = slots.size(0), grain = packed_frames_ ? 16 : count + 1;
+        at::parallel_for(0, count, grain, [&](int64_t lo, int64_t hi) {
+          for (int64_t i = lo; i < hi; ++i) frame_of(slot[i], out + i * n);
+        });
         return ensemble_->mean_rewards(frames, batch);
       },
       batch);
@@ -720,10 +724,8 @@ void Loop::load_checkpoint(const fs::path& dir) {
     // Compressed frames are not checkpointed (4 GB at the paper's scale): the stored simulator
     // states re-render them exactly (set_state + render is bit-for-bit; tested in env).
     std::vector<uint8_t> chw(3 * image_size_ * image_size_);
-    const double* states = store_.states.data_ptr<double>();
     for (int64_t slot = 0; slot < buffer_->size(); ++slot) {
-      render_env_->set_state(std::vector<double>(states + slot * state_dim_, states + (slot + 1) * state_dim_));
-      image_to_chw(render_env_->render(), image_size_, chw.data());
+      render_slot(slot, chw.data());
       packed_frames_->put(slot, chw.data());
     }
   }
