@@ -53,11 +53,16 @@ void BM_FitStep(benchmark::State& state) {
   state.counters["segments/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// Args: threads, batch, bf16 (reward_infer_precision=bf16; skipped without AVX512-BF16).
 void BM_Inference(benchmark::State& state) {
   set_compute_threads(static_cast<int>(state.range(0)));
   const int64_t batch = state.range(1);
   NetSpec spec;
   RewardEnsemble ensemble(spec);
+  if (state.range(2) != 0) {
+    if (!erlvlm::cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
+    ensemble.set_inference_bf16(true);
+  }
   torch::manual_seed(1);
   auto images = torch::randint(0, 256, {batch, 3, 224, 224}, torch::kInt64).to(torch::kUInt8);
   ensemble.mean_rewards(images, batch);
@@ -70,8 +75,9 @@ void BM_Inference(benchmark::State& state) {
 }  // namespace
 
 BENCHMARK(BM_FitStep)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
-BENCHMARK(BM_Inference)->ArgNames({"threads", "batch"})
-    ->Args({1, 1})->Args({2, 1})->Args({1, 256})->Args({2, 256})
+BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})
+    ->Args({1, 1, 0})->Args({2, 1, 0})->Args({1, 256, 0})->Args({2, 256, 0})
+    ->Args({1, 1, 1})->Args({1, 256, 1})->Args({2, 256, 1})
     ->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(2);
 
 int main(int argc, char** argv) {

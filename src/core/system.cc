@@ -11,6 +11,15 @@
 
 namespace erlvlm {
 
+bool cpu_has_native_bf16() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  __builtin_cpu_init();
+  return __builtin_cpu_supports("avx512bf16");
+#else
+  return false;
+#endif
+}
+
 void keep_freed_memory_for_reuse() {
   // Never hand large blocks to mmap (each would be fresh, page-faulting memory) and never
   // trim the heap: a freed 300 MB activation buffer is reused by the next step as it is.

@@ -5,6 +5,7 @@
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
+#include <cstring>
 #include <condition_variable>
 #include <memory>
 #include <mutex>
@@ -124,24 +125,27 @@ torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor
 }
 
 torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, int64_t batch) {
+  const bool images = frames.scalar_type() == torch::kUInt8;
+  const bool bf16 = bf16_ && images && spec_.kind == NetKind::Cnn;
+  auto& members = bf16 ? inference_members() : members_;
+  const auto dtype = bf16 ? torch::kBFloat16 : torch::kFloat32;
   c10::InferenceMode guard;
   const int64_t n = frames.size(0);
   auto out = torch::empty({size(), n}, torch::kFloat32);
-  const bool images = frames.scalar_type() == torch::kUInt8;
   for (int64_t start = 0; start < n; start += batch) {
     const int64_t end = std::min(n, start + batch);
     const bool cores = images && spec_.kind == NetKind::Cnn && torch::get_num_threads() >= 2;
     if (cores && end - start >= 2) {
       // One half of the chunk per core, every member on each half; each core converts its
       // half into its slice of the one reused input buffer (sized by the first call).
-      image_input(frames, nullptr, start, end - start, input_buffer_, /*fill=*/false);
+      image_input(frames, nullptr, start, end - start, input_buffer_, /*fill=*/false, dtype);
       const int64_t mid = (end - start) / 2;
       run_per_core(2, [&](int64_t k) {
         const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
         auto part = input_buffer_.slice(0, lo, hi);
-        image_input(frames, nullptr, start + lo, hi - lo, part);
+        image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype);
         for (int64_t m = 0; m < size(); ++m)
-          out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
+          out[m].slice(0, start + lo, start + hi).copy_(members[m].forward(part));
       });
     } else {
       // A single image runs fastest on one core: 1.45 ms for the 3 members here, against
@@ -150,13 +154,49 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       const bool one_core = before >= 2 && spec_.kind == NetKind::Cnn;
       if (one_core) set_omp_threads(1);
       // Images go through the reused buffer: fresh pages cost more than the conversion here.
-      if (images) image_input(frames, nullptr, start, end - start, input_buffer_);
+      if (images) image_input(frames, nullptr, start, end - start, input_buffer_, true, dtype);
       auto x = images ? input_buffer_ : frames.slice(0, start, end).to(torch::kFloat32);
-      for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
+      for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members[m].forward(x));
       if (one_core) set_omp_threads(before);
     }
   }
   return out;
+}
+
+void RewardEnsemble::set_inference_bf16(bool on) {
+  if (on && !cpu_has_native_bf16())
+    throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (this one would emulate it, slower than fp32)");
+  bf16_ = on;
+  if (!on) bf16_members_.clear(), bf16_copied_from_.clear();
+}
+
+std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
+  const auto params = parameters();
+  if (bf16_members_.empty()) {
+    // Fresh modules draw their (discarded) initial weights from the global generator: put its
+    // state back so that enabling bf16 changes no later random draw.
+    at::Generator gen = at::detail::getDefaultCPUGenerator();
+    const auto rng_state = gen.get_state();
+    for (int64_t m = 0; m < size(); ++m) {
+      ImageRewardNet net(spec_.image_size);
+      for (auto& p : net->parameters()) p.set_requires_grad(false);
+      bf16_members_.emplace_back(net);
+    }
+    gen.set_state(rng_state);
+    bf16_copied_from_.assign(params.size(), {nullptr, -1});
+  }
+  std::vector<torch::Tensor> copies;
+  for (auto& member : bf16_members_)
+    for (auto& p : member.ptr()->parameters()) copies.push_back(p);
+  torch::NoGradGuard no_grad;
+  for (size_t i = 0; i < params.size(); ++i) {
+    const std::pair<const void*, int64_t> from{params[i].data_ptr(), params[i]._version()};
+    if (bf16_copied_from_[i] == from) continue;
+    auto value = params[i].detach().to(torch::kBFloat16);
+    copies[i].set_data(value.dim() == 4 ? value.contiguous(torch::MemoryFormat::ChannelsLast) : value);
+    bf16_copied_from_[i] = from;
+  }
+  return bf16_members_;
 }
 
 torch::Tensor RewardEnsemble::mean_rewards(const torch::Tensor& frames, int64_t batch) {
@@ -223,35 +263,52 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
 }
 
 namespace {
-// One image's three colour planes (uint8, `pixels` each) -> interleaved float pixels in [0, 1]
-// (the channels-last layout). Compiled for several x86 levels and picked at load time: the
-// AVX-512 version is ~2x the baseline's speed, near this VM's memory bandwidth.
+// float -> bfloat16 bits, rounded to nearest even (as c10::BFloat16; inputs here are finite).
+inline uint16_t bf16_bits(float f) {
+  uint32_t u;
+  std::memcpy(&u, &f, sizeof u);
+  return static_cast<uint16_t>((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
+}
+
+// One image's three colour planes (uint8, `pixels` each) -> interleaved pixels in [0, 1] (the
+// channels-last layout), float into `f32` or bfloat16 into `bf16` (the other null). Compiled
+// for several x86 levels and picked at load time: the AVX-512 version is ~2x the baseline's
+// speed, near this VM's memory bandwidth.
 #if defined(__x86_64__) && defined(__GNUC__)
 __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #endif
 void planes_to_pixels(const uint8_t* __restrict red, const uint8_t* __restrict green,
-                      const uint8_t* __restrict blue, int64_t pixels, float* __restrict out) {
+                      const uint8_t* __restrict blue, int64_t pixels, float* __restrict f32,
+                      uint16_t* __restrict bf16) {
   constexpr float kScale = 1.0f / 255.0f;  // the same float torch's uint8 * (1.0 / 255) uses
+  if (f32) {
+    for (int64_t p = 0; p < pixels; ++p) {
+      f32[3 * p] = static_cast<float>(red[p]) * kScale;
+      f32[3 * p + 1] = static_cast<float>(green[p]) * kScale;
+      f32[3 * p + 2] = static_cast<float>(blue[p]) * kScale;
+    }
+    return;
+  }
   for (int64_t p = 0; p < pixels; ++p) {
-    out[3 * p] = static_cast<float>(red[p]) * kScale;
-    out[3 * p + 1] = static_cast<float>(green[p]) * kScale;
-    out[3 * p + 2] = static_cast<float>(blue[p]) * kScale;
+    bf16[3 * p] = bf16_bits(static_cast<float>(red[p]) * kScale);
+    bf16[3 * p + 1] = bf16_bits(static_cast<float>(green[p]) * kScale);
+    bf16[3 * p + 2] = bf16_bits(static_cast<float>(blue[p]) * kScale);
   }
 }
 }  // namespace
 
 void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
-                 torch::Tensor& out, bool fill) {
+                 torch::Tensor& out, bool fill, torch::ScalarType dtype) {
+  if (dtype != torch::kFloat32 && dtype != torch::kBFloat16) throw Error("reward net input: float or bfloat16 only");
   if (images.scalar_type() != torch::kUInt8 || images.dim() < 4 || images.size(-3) != 3)
     throw Error("reward net input: expected uint8 images [N, ..., 3, S, S]");
   const int64_t height = images.size(-2), width = images.size(-1), plane = height * width;
   const int64_t n = images.size(0);
   const int64_t frames_per_row = n == 0 ? 0 : images.numel() / (n * 3 * plane);
   const std::vector<int64_t> shape{count * frames_per_row, 3, height, width};
-  if (!out.defined() || out.scalar_type() != torch::kFloat32 || out.sizes() != shape ||
+  if (!out.defined() || out.scalar_type() != dtype || out.sizes() != shape ||
       !out.is_contiguous(torch::MemoryFormat::ChannelsLast))
-    out = torch::empty(shape, torch::TensorOptions().dtype(torch::kFloat32)
-                                  .memory_format(torch::MemoryFormat::ChannelsLast));
+    out = torch::empty(shape, torch::TensorOptions().dtype(dtype).memory_format(torch::MemoryFormat::ChannelsLast));
   if (!fill) return;
   for (int64_t i = 0; i < count; ++i) {
     const int64_t row = rows ? rows[first + i] : first + i;
@@ -260,13 +317,16 @@ void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first
   }
   const auto source = images.contiguous();
   const uint8_t* in = source.data_ptr<uint8_t>();
-  float* dst = out.data_ptr<float>();
+  float* f32 = dtype == torch::kFloat32 ? out.data_ptr<float>() : nullptr;
+  auto* bf16 = dtype == torch::kBFloat16 ? reinterpret_cast<uint16_t*>(out.data_ptr<at::BFloat16>()) : nullptr;
   at::parallel_for(0, count * frames_per_row, 1, [&](int64_t lo, int64_t hi) {
     for (int64_t k = lo; k < hi; ++k) {
       const int64_t i = k / frames_per_row, frame = k % frames_per_row;
       const int64_t row = rows ? rows[first + i] : first + i;
       const uint8_t* image = in + (row * frames_per_row + frame) * 3 * plane;
-      planes_to_pixels(image, image + plane, image + 2 * plane, plane, dst + k * 3 * plane);
+      const int64_t at = k * 3 * plane;
+      planes_to_pixels(image, image + plane, image + 2 * plane, plane, f32 ? f32 + at : nullptr,
+                       bf16 ? bf16 + at : nullptr);
     }
   });
 }

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <fstream>
 
+#include "erlvlm/core/system.h"
 #include "test_util.h"
 
 namespace erlvlm::reward {
@@ -58,6 +59,77 @@ TEST(RewardEnsemble, MeanOfMembersAndBatchedInferenceAgree) {
   for (int64_t m = 0; m < ens.size(); ++m)
     EXPECT_TRUE(torch::allclose(ens.member_rewards(m, images).detach(), members[m], 1e-5, 1e-6));
   EXPECT_FALSE(torch::allclose(members[0], members[1]));  // members initialised differently
+}
+
+TEST(ImageInput, Bf16IsTheFloatInputRoundedToNearestEven) {
+  torch::manual_seed(4);
+  auto frames = torch::randint(0, 256, {3, 3, 11, 13}, torch::kInt64).to(torch::kUInt8);
+  torch::Tensor f32, bf16;
+  image_input(frames, nullptr, 0, 3, f32);
+  image_input(frames, nullptr, 0, 3, bf16, true, torch::kBFloat16);
+  ASSERT_EQ(bf16.scalar_type(), torch::kBFloat16);
+  EXPECT_TRUE(bf16.is_contiguous(torch::MemoryFormat::ChannelsLast));
+  EXPECT_TRUE(torch::equal(bf16, f32.to(torch::kBFloat16)));  // torch's own conversion
+}
+
+// A model whose rewards spread over (-1, 1) like a trained one (a fresh head outputs ~0).
+RewardEnsemble spread_ensemble(int64_t size) {
+  NetSpec spec;
+  spec.image_size = size;
+  RewardEnsemble ens(spec, 9);
+  torch::NoGradGuard g;
+  for (auto& p : ens.parameters())
+    if (p.dim() == 2) p.mul_(300.0);  // the heads
+  return ens;
+}
+
+TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
+  if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  auto ens = spread_ensemble(96);
+  auto images = random_images(64, 96, 6);
+  // Frames of a smooth brightness ramp too: rewards that differ by small steps keep their order.
+  auto ramp = torch::arange(0, 64, torch::kInt64).mul(4).view({64, 1, 1, 1}).expand({64, 3, 96, 96});
+  images = torch::cat({images, ramp.to(torch::kUInt8)});
+  for (int threads : {1, 2}) {
+    set_compute_threads(threads);
+    ens.set_inference_bf16(false);
+    auto f32 = ens.all_member_rewards(images);
+    ASSERT_GT(f32.max().item<double>() - f32.min().item<double>(), 0.5);  // a real spread
+    ens.set_inference_bf16(true);
+    auto bf16 = ens.all_member_rewards(images);
+    auto batch1 = ens.all_member_rewards(images.slice(0, 0, 1), 1);
+    EXPECT_LT((bf16 - f32).abs().max().item<double>(), 0.01) << threads << " threads";  // measured 0.003
+    EXPECT_LT((bf16 - f32).abs().mean().item<double>(), 0.003) << threads << " threads";  // measured 5e-4
+    EXPECT_LT((batch1[0][0] - f32[0][0]).abs().item<double>(), 0.03);
+    // Pearson correlation of the ensemble means over the 128 frames.
+    auto a = f32.mean(0) - f32.mean(), b = bf16.mean(0) - bf16.mean();
+    EXPECT_GT((a * b).sum().item<double>() / (a.norm() * b.norm()).item<double>(), 0.999);
+  }
+  // An optimiser-like in-place change of the float weights reaches the bf16 copy.
+  auto before = ens.all_member_rewards(images);
+  {
+    torch::NoGradGuard g;
+    for (auto& p : ens.parameters())
+      if (p.dim() == 1 && p.size(0) == 1) p.add_(0.5);  // the heads' biases
+  }
+  ens.set_inference_bf16(false);
+  auto f32_after = ens.all_member_rewards(images);
+  ens.set_inference_bf16(true);
+  auto bf16_after = ens.all_member_rewards(images);
+  EXPECT_GT((bf16_after - before).abs().mean().item<double>(), 0.05);
+  EXPECT_LT((bf16_after - f32_after).abs().max().item<double>(), 0.03);
+}
+
+TEST(RewardEnsemble, Bf16InferenceDrawsNoRandomNumbers) {
+  if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  auto ens = spread_ensemble(56);
+  auto images = random_images(2, 56, 1);
+  torch::manual_seed(11);
+  auto expected = torch::rand({4});
+  torch::manual_seed(11);
+  ens.set_inference_bf16(true);
+  ens.all_member_rewards(images);  // builds the bf16 copies
+  EXPECT_TRUE(torch::equal(torch::rand({4}), expected));
 }
 
 TEST(RewardEnsemble, SaveLoadRoundTripGivesIdenticalRewards) {

@@ -10,6 +10,9 @@ namespace erlvlm {
 // made the reward-model step ~7x slower. Call once at the start of main().
 void keep_freed_memory_for_reuse();
 
+// Whether this CPU runs bfloat16 arithmetic natively (AVX512-BF16).
+bool cpu_has_native_bf16();
+
 // Writes `text` to `path` atomically (temporary file + rename), so a crash never leaves a
 // half-written file in place of a good one.
 void write_file_atomic(const std::string& path, const std::string& text);

@@ -51,6 +51,14 @@ class RewardEnsemble {
   torch::Tensor all_member_rewards(const torch::Tensor& frames, int64_t batch = 256);
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
+  // Inference of the image CNN in bfloat16 (weights, activations; oneDNN accumulates in
+  // float): ~1.5-2x the float speed on a CPU with AVX512-BF16, outputs within ~1e-3 of float
+  // (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float:
+  // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
+  // Throws where the CPU has no native bf16 (oneDNN would emulate it, slower than float).
+  void set_inference_bf16(bool on);
+  bool inference_bf16() const { return bf16_; }
+
   void train_mode(bool on);
 
   // A model directory: model.yaml (the spec, enough to rebuild) + member_<i>.pt.
@@ -61,18 +69,24 @@ class RewardEnsemble {
   NetSpec spec_;
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
-  torch::Tensor input_buffer_;  // reused float input of all_member_rewards
+  torch::Tensor input_buffer_;  // reused input of all_member_rewards (float or bf16)
+  // set_inference_bf16: bf16 copies of the members and, per float parameter, the (storage,
+  // version) they were copied from; any in-place change bumps a tensor's version.
+  bool bf16_ = false;
+  std::vector<torch::nn::AnyModule> bf16_members_;
+  std::vector<std::pair<const void*, int64_t>> bf16_copied_from_;
+  std::vector<torch::nn::AnyModule>& inference_members();
 };
 
 // The image CNN's input: the frames of rows [first, first + count) of `images` (uint8
 // [N, ..., 3, S, S]; the dims between N and the channels are frames of one row, e.g. a
 // segment's H) written into `out` (float [count * frames, 3, S, S], channels-last, resized
 // here) scaled to [0, 1]. `rows`, when given, picks the rows instead (rows[first..]); with
-// fill = false `out` is only sized.
+// fill = false `out` is only sized. dtype kBFloat16 writes bfloat16 (round to nearest even).
 // One pass: an index_select, a channels-last transpose and a float conversion took ~5x longer
 // (they each stream the whole batch through memory) - 20-40 ms of a member's 600 ms at batch 512.
 void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
-                 torch::Tensor& out, bool fill = true);
+                 torch::Tensor& out, bool fill = true, torch::ScalarType dtype = torch::kFloat32);
 torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows);
 
 // Sets libtorch's intra-op (OpenMP) threads and OpenBLAS's own pool; 0 = all cores.
