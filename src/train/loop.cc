@@ -100,6 +100,14 @@ void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& ov
   write_file_atomic(path.string(), kept);
 }
 
+// Runs f and adds its wall time to `seconds`.
+template <typename F>
+void timed(double& seconds, F&& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  f();
+  seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
 void append_text(const fs::path& path, const std::string& text) {
   std::ofstream o(path, std::ios::app | std::ios::binary);
   o << text;
@@ -187,7 +195,8 @@ class Loop {
   TrainResult run();
   // For evaluate_run: load the checkpoint only.
   void load_for_eval();
-  EvalResult evaluate(int episodes, const std::string& record_dir, bool progress);
+  // learned_return: also render each step and sum the learned reward (NaN otherwise).
+  EvalResult evaluate(int episodes, const std::string& record_dir, bool progress, bool learned_return = true);
   void write_expert_curve(const fs::path& path);
 
  private:
@@ -242,6 +251,11 @@ class Loop {
   std::vector<int64_t> class_counts_;
   std::map<std::string, int64_t> failures_;
   double reward_acc_ = NAN, wall_before_ = 0;
+  int64_t fit_passes_ = 0;  // passes of the last fit
+  // Wall seconds spent in each phase, whole run (the rest is env steps, renders, SAC updates).
+  struct PhaseSeconds {
+    double session = 0, fit = 0, relabel = 0, eval = 0;
+  } phase_s_;
   double r_shift_ = 0, r_scale_ = 1;  // reward_normalize: r = (raw - shift) * scale
   // Training episodes since the last metrics row.
   int64_t row_episodes_ = 0, row_successes_ = 0;
@@ -282,6 +296,7 @@ Loop::Loop(const Config& config, const TrainOptions& options)
   if (learned()) {
     reward::NetSpec spec = reward::net_spec_from(config_);
     ensemble_ = std::make_unique<reward::RewardEnsemble>(spec, seed_ * 7 + 4);
+    ensemble_->set_inference_bf16(config_.get_string("reward_infer_precision") == "bf16");
     const int64_t budget = std::max<int64_t>(1, config_.get_int("max_feedback"));
     rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
     if (preferences()) pref_b_frames_ = torch::zeros_like(rated_frames_);
@@ -494,6 +509,7 @@ void Loop::fit_reward() {
       for (int64_t pass = 0; pass < fs_.max_passes; ++pass) {
         auto stats = trainer.train_preference_pass(a, b, rated_labels_);
         reward_acc_ = stats.accuracy;
+        fit_passes_ = pass + 1;
         if (stats.accuracy > fs_.acc_stop && pass > fs_.least_passes) break;
       }
     }
@@ -504,6 +520,7 @@ void Loop::fit_reward() {
     data.num_classes = num_classes_;
     auto summary = trainer.fit(data);
     reward_acc_ = summary.last().accuracy;
+    fit_passes_ = static_cast<int64_t>(summary.passes.size());
   }
   reward_opt_ = optimizer_bytes(trainer.optimizer());
 }
@@ -540,7 +557,7 @@ void Loop::relabel() {
   }
 }
 
-EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show) {
+EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show, bool learned_return) {
   EvalResult r;
   r.episodes = episodes;
   r.checkpoint_step = step_;
@@ -549,6 +566,7 @@ EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show
   std::vector<float> obs(obs_dim), act(act_dim);
   std::vector<double> act_d(act_dim);
   std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  learned_return = learned_return && learned();
   Progress progress("eval", episodes, show);
   for (int e = 0; e < episodes; ++e) {
     const auto& o = eval_env_->reset(seed_ * kEpisodeSeedStride + kEvalSeedOffset + static_cast<uint64_t>(e));
@@ -564,9 +582,9 @@ EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show
       ret += sr.reward;
       done = sr.truncated || sr.terminated;
       std::copy(sr.observation.begin(), sr.observation.end(), obs.begin());
-      if (learned() || !record_dir.empty()) {
+      if (learned_return || !record_dir.empty()) {
         Image img = eval_env_->render();
-        if (learned()) {
+        if (learned_return) {
           image_to_chw(img, image_size_, chw.data());
           learned_ret += reward_of_frame(chw.data());
         }
@@ -587,7 +605,7 @@ EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show
   progress.finish();
   r.success_rate /= std::max(1, episodes);
   r.mean_true_return /= std::max(1, episodes);
-  r.mean_learned_return /= std::max(1, episodes);
+  r.mean_learned_return = learned_return ? r.mean_learned_return / std::max(1, episodes) : NAN;
   return r;
 }
 
@@ -625,7 +643,8 @@ std::string Loop::metrics_header() const {
     h += ",pref_first,pref_second,pref_unsure";
   else
     for (int64_t c = 0; c < num_classes_; ++c) h += ",rated_" + std::to_string(c);
-  h += ",reward_acc,teacher_acc,queries_spent,queries_failed,sessions,wall_s,steps_per_s\n";
+  h += ",reward_acc,fit_passes,teacher_acc,queries_spent,queries_failed,sessions,wall_s,steps_per_s,"
+       "session_s,fit_s,relabel_s,eval_s\n";
   return h;
 }
 
@@ -645,9 +664,10 @@ void Loop::write_metrics_row(const EvalResult& ev) {
   row += num(ev.success_rate) + "," + num(ev.mean_true_return) + "," + num(learned() ? ev.mean_learned_return : NAN) +
          "," + std::to_string(rated_labels_.size());
   for (auto c : class_counts_) row += "," + std::to_string(c);
-  row += "," + num(reward_acc_) + "," + num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN);
+  row += "," + num(reward_acc_) + "," + std::to_string(fit_passes_) + "," + num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN);
   row += "," + std::to_string(queries_spent_) + "," + std::to_string(queries_failed_) + "," + std::to_string(sessions_);
-  row += "," + num(wall) + "," + num(elapsed > 0 ? (step_ - start_step_) / elapsed : NAN) + "\n";
+  row += "," + num(wall) + "," + num(elapsed > 0 ? (step_ - start_step_) / elapsed : NAN);
+  row += "," + num(phase_s_.session) + "," + num(phase_s_.fit) + "," + num(phase_s_.relabel) + "," + num(phase_s_.eval) + "\n";
   append_text(dir_ / "metrics.csv", row);
   ++metric_rows_;
   row_episodes_ = row_successes_ = 0;
@@ -693,6 +713,8 @@ void Loop::save_checkpoint() {
   j["failures"] = failures_;
   j["labels"] = rated_labels_;
   j["reward_acc"] = std::isnan(reward_acc_) ? json(nullptr) : json(reward_acc_);
+  j["fit_passes"] = fit_passes_;
+  j["phase_s"] = {phase_s_.session, phase_s_.fit, phase_s_.relabel, phase_s_.eval};
   j["wall_s"] = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   j["row"] = {row_episodes_, row_successes_, row_learned_, row_true_};
   j["reward_norm"] = {r_shift_, r_scale_};
@@ -739,7 +761,9 @@ void Loop::load_checkpoint(const fs::path& dir) {
       a.read("pref_b_frames", f);
       if (m > 0) pref_b_frames_.slice(0, 0, m).copy_(f.slice(0, 0, m));
     }
+    const bool bf16 = ensemble_->inference_bf16();
     *ensemble_ = reward::RewardEnsemble::load((dir / "reward").string());
+    ensemble_->set_inference_bf16(bf16);
     reward_opt_ = read_file((dir / "reward_opt.bin").string());
   }
   torch::Tensor g;
@@ -761,6 +785,9 @@ void Loop::load_checkpoint(const fs::path& dir) {
   class_counts_ = j["class_counts"].get<std::vector<int64_t>>();
   failures_ = j["failures"].get<std::map<std::string, int64_t>>();
   reward_acc_ = j["reward_acc"].is_null() ? NAN : j["reward_acc"].get<double>();
+  fit_passes_ = j.value("fit_passes", int64_t{0});
+  if (j.contains("phase_s"))
+    phase_s_ = {j["phase_s"][0], j["phase_s"][1], j["phase_s"][2], j["phase_s"][3]};
   wall_before_ = j["wall_s"];
   row_episodes_ = j["row"][0];
   row_successes_ = j["row"][1];
@@ -890,19 +917,20 @@ TrainResult Loop::run() {
       agent_->act(obs.data(), act.data(), true);
     }
 
+    auto session = [&] { timed(phase_s_.session, [&] { preferences() ? preference_session() : rating_session(); }); };
     if (step_ == first_feedback) {
       if (learned()) {
-        preferences() ? preference_session() : rating_session();
-        fit_reward();
+        session();
+        timed(phase_s_.fit, [&] { fit_reward(); });
       }
-      relabel();
+      timed(phase_s_.relabel, [&] { relabel(); });
       agent_->reset_critic();
       for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) agent_->update(*buffer_, step_);
     } else if (step_ > first_feedback) {
       if (learned() && (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback) {
-        preferences() ? preference_session() : rating_session();
-        fit_reward();
-        relabel();
+        session();
+        timed(phase_s_.fit, [&] { fit_reward(); });
+        timed(phase_s_.relabel, [&] { relabel(); });
       }
       agent_->update(*buffer_, step_);
     } else if (step_ > seed_steps) {
@@ -946,7 +974,10 @@ TrainResult Loop::run() {
       row_true_ += ep_true;
     }
     if (step_ % eval_freq == 0 || step_ == total) {
-      auto ev = evaluate(static_cast<int>(config_.get_int("num_eval_episodes")), "", false);
+      EvalResult ev;
+      timed(phase_s_.eval, [&] { ev = evaluate(static_cast<int>(config_.get_int("num_eval_episodes")), "", false,
+                                           config_.get_bool("eval_learned_return"));
+      });
       last_success = ev.success_rate;
       write_metrics_row(ev);
     }

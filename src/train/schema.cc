@@ -29,6 +29,9 @@ ConfigSchema train_config_schema() {
       .add_int("knn_k", 5, "k of the state-entropy k-NN")
       .add_int("eval_frequency", 10000, "env steps between evaluations (a metrics row each)")
       .add_int("num_eval_episodes", 10, "E: episodes per evaluation (deterministic policy)")
+      .add_bool("eval_learned_return", true,
+                "evaluation also renders each step and sums the learned reward (eval_return_learned); "
+                "false skips those renders (~6 ms a step at 224 px)")
       .add_int("save_interval", 10000, "checkpoint at the first episode end after every this many steps")
       .add_int("replay_capacity", 0, "replay buffer slots (0 = num_train_steps)")
       .add_bool("store_frames", true,
@@ -49,6 +52,10 @@ ConfigSchema train_config_schema() {
                 "standardise the learned reward over the replay buffer at each relabelling (mean 0, "
                 "std 1) and apply the same affine map to new steps; not in the paper")
       .add_int("reward_infer_batch", 256, "frames per batch when relabelling")
+      .add_string("reward_infer_precision", "fp32",
+                  "the reward CNN's inference (each step's reward, relabelling, evaluation): fp32, "
+                  "or bf16 (~1.5-2x faster on CPUs with AVX512-BF16, rewards within ~1e-3; fits stay fp32)",
+                  {"fp32", "bf16"})
       .add_bool("progress", true, "live progress line on stderr");
   return s;
 }
@@ -104,7 +111,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
 
 bool resume_may_change(const std::string& key) {
   static const std::set<std::string> keys = {
-      "num_train_steps", "eval_frequency", "num_eval_episodes", "save_interval", "threads", "progress",
+      "num_train_steps", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
       "reward_infer_batch", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
       "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
       "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url"};

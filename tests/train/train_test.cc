@@ -62,14 +62,17 @@ std::vector<std::string> split(const std::string& s) {
   return out;
 }
 
-// metrics.csv without the wall-clock columns (wall_s, steps_per_s: the last two).
+// metrics.csv without the wall-clock columns (wall_s, steps_per_s and the phase seconds).
 std::vector<std::string> metrics_without_time(const fs::path& dir) {
   std::vector<std::string> out;
+  std::vector<bool> is_time;
   for (auto& l : lines_of(dir / "metrics.csv")) {
     auto cells = split(l);
-    cells.resize(cells.size() - 2);
+    if (is_time.empty())
+      for (auto& name : cells) is_time.push_back(name == "steps_per_s" || name.size() > 2 && name.substr(name.size() - 2) == "_s");
     std::string joined;
-    for (auto& c : cells) joined += c + ",";
+    for (size_t c = 0; c < cells.size(); ++c)
+      if (c >= is_time.size() || !is_time[c]) joined += cells[c] + ",";
     out.push_back(joined);
   }
   return out;
@@ -119,6 +122,18 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
   // rl-vlm-f: a fit needs one sure preference (random early steps often tie: unsure).
   if (method != "rl-vlm-f" || col("pref_unsure") != col("ratings")) EXPECT_FALSE(col("reward_acc").empty());
   EXPECT_EQ(col("teacher_acc"), method == "rl-vlm-f" ? col("teacher_acc") : "1");
+  if (!col("reward_acc").empty()) {
+    const long passes = std::stol(col("fit_passes"));
+    EXPECT_GE(passes, 1);
+    EXPECT_LE(passes, 10);  // epochs
+  }
+  // Where the wall time went: each phase ran, and together they fit in the run's wall time.
+  double phases = 0;
+  for (const char* p : {"session_s", "fit_s", "relabel_s", "eval_s"}) {
+    EXPECT_GT(std::stod(col(p)), 0.0) << p;
+    phases += std::stod(col(p));
+  }
+  EXPECT_LT(phases, std::stod(col("wall_s")));
   long sum = 0;
   for (size_t i = 0; i < header.size(); ++i)
     if (header[i].rfind("rated_", 0) == 0 || header[i].rfind("pref_", 0) == 0) sum += std::stol(last[i]);
@@ -226,6 +241,41 @@ TEST(Train, CompressedFramesGiveTheSameRunAndSurviveResume) {
   train(resumed, tiny({"compress_frames=true"}), true);
   EXPECT_EQ(metrics_without_time(resumed), metrics_without_time(raw));
   EXPECT_EQ(lines_of(resumed / "ratings.jsonl"), lines_of(raw / "ratings.jsonl"));
+}
+
+// reward_infer_precision=bf16 is in effect (the learned rewards differ from fp32's) and a killed
+// run resumes with it: the same metrics as an uninterrupted bf16 run.
+TEST(Train, Bf16InferenceRunResumesToTheSameMetrics) {
+  if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  fs::path f32 = scratch("bf16-off"), straight = scratch("bf16-straight"), resumed = scratch("bf16-resumed");
+  const auto bf16 = tiny({"reward_infer_precision=bf16"});
+  train(f32, tiny({}));
+  train(straight, bf16);
+  EXPECT_NE(metrics_without_time(straight), metrics_without_time(f32));
+  train(resumed, bf16, false, 250);  // checkpoint at step 200
+  train(resumed, bf16, true);
+  EXPECT_EQ(metrics_without_time(resumed), metrics_without_time(straight));
+  EXPECT_EQ(lines_of(resumed / "ratings.jsonl"), lines_of(straight / "ratings.jsonl"));
+}
+
+// eval_learned_return=false skips the evaluation's renders: the same run, with an empty
+// eval_return_learned column.
+TEST(Train, EvalWithoutLearnedReturnChangesNothingElse) {
+  fs::path with = scratch("eval-learned"), without = scratch("eval-no-learned");
+  train(with, tiny({}));
+  train(without, tiny({"eval_learned_return=false"}));
+  auto a = metrics_without_time(with), b = metrics_without_time(without);
+  ASSERT_EQ(a.size(), b.size());
+  const auto header = split(a[0]);
+  const size_t col = std::find(header.begin(), header.end(), "eval_return_learned") - header.begin();
+  ASSERT_LT(col, header.size());
+  for (size_t i = 1; i < a.size(); ++i) {
+    auto ra = split(a[i]), rb = split(b[i]);
+    EXPECT_FALSE(ra[col].empty());
+    EXPECT_TRUE(rb[col].empty()) << b[i];
+    ra[col] = rb[col] = "";
+    EXPECT_EQ(ra, rb);
+  }
 }
 
 // A local OpenAI-compatible VLM whose answers depend only on the request's content, so an
