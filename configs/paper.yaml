@@ -12,6 +12,7 @@ segment: 1                    # one frame per rated segment
 reset_update: 100             # gradient steps after the critic reset
 eval_frequency: 10000
 num_eval_episodes: 10
+eval_learned_return: false    # no render per evaluation step (~0.9 h of a 1M-step run); success and true return stay
 save_interval: 10000
 image_size: 224
 max_episode_steps: 500
@@ -23,6 +24,11 @@ max_episode_steps: 500
 replay_capacity: 200000
 store_frames: true
 compress_frames: true
+# Not in the paper: the reward CNN's inference (each step's reward, relabelling 200,000 frames
+# per session) in bfloat16, 1.46x the fp32 speed here (AVX512-BF16); rewards within ~3e-3 of
+# fp32 (mean 5e-4; tests/reward/ensemble_test.cc). Fits stay fp32. reward_infer_precision=fp32
+# for float inference (or a CPU without AVX512-BF16, where bf16 is refused).
+reward_infer_precision: bf16
 sac:
   hidden: 256
   layers: 3
