@@ -34,6 +34,7 @@ RatedSegments random_segments(int64_t n, int64_t size) {
   return s;
 }
 
+// Args: threads, bf16 (reward_fit_precision=bf16; skipped without AVX512-BF16).
 void BM_FitStep(benchmark::State& state) {
   set_compute_threads(static_cast<int>(state.range(0)));
   const int64_t batch = 512;
@@ -41,6 +42,8 @@ void BM_FitStep(benchmark::State& state) {
   NetSpec spec;
   RewardEnsemble ensemble(spec);
   FitSettings settings;
+  settings.bf16 = state.range(1) != 0;
+  if (settings.bf16 && !erlvlm::cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
   RewardTrainer trainer(ensemble, settings);
   std::vector<int64_t> idx(batch);
   for (int64_t i = 0; i < batch; ++i) idx[i] = i;
@@ -74,7 +77,7 @@ void BM_Inference(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_FitStep)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
+BENCHMARK(BM_FitStep)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
 BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})
     ->Args({1, 1, 0})->Args({2, 1, 0})->Args({1, 256, 0})->Args({2, 256, 0})
     ->Args({1, 1, 1})->Args({1, 256, 1})->Args({2, 256, 1})

@@ -1,6 +1,7 @@
 #include "erlvlm/reward/config.h"
 
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
 
 namespace erlvlm::reward {
 
@@ -38,6 +39,10 @@ ConfigSchema reward_config_schema() {
       .add_int("epochs", 10, "at most this many passes over the rating dataset per fit")
       .add_int("least_reward_update", 0, "no early stop before this pass index")
       .add_double("reward_acc_stop", 0.97, "stop a fit once training accuracy exceeds this")
+      .add_string("reward_fit_precision", "fp32",
+                  "the image CNN's convolutions in fits: fp32, or bf16 (autocast: bf16 arithmetic, "
+                  "fp32 weights, loss and optimiser; needs AVX512-BF16)",
+                  {"fp32", "bf16"})
       .add_int("seed", 1, "seed of initialisation and batch order")
       .add_int("threads", 2, "compute threads (0 = all cores)");
   return s;
@@ -56,6 +61,9 @@ FitSettings fit_settings_from(const Config& c) {
   f.least_passes = c.get_int("least_reward_update");
   f.acc_stop = c.get_double("reward_acc_stop");
   f.seed = static_cast<uint64_t>(c.get_int("seed"));
+  f.bf16 = c.get_string("reward_fit_precision") == "bf16";
+  if (f.bf16 && !cpu_has_native_bf16())
+    throw Error("reward_fit_precision=bf16 needs a CPU with AVX512-BF16 (this one would emulate it, slower than fp32)");
   if (f.softmax_temp <= 0) throw Error("softmax_temp must be > 0");
   if (f.label_smoothing < 0 || f.label_smoothing >= 1) throw Error("label_smoothing must be in [0, 1)");
   if (f.lr <= 0) throw Error("reward_lr must be > 0");

@@ -121,7 +121,9 @@ torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor
     image_input(frames, nullptr, 0, frames.size(0), input);
     return members_[member].forward(input);
   }
-  return members_[member].forward(frames.to(torch::kFloat32));
+  // bf16 images come from a bf16 fit (reward_fit_precision); anything else runs in float.
+  const bool keep = frames.scalar_type() == torch::kFloat32 || frames.scalar_type() == torch::kBFloat16;
+  return members_[member].forward(keep ? frames : frames.to(torch::kFloat32));
 }
 
 torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, int64_t batch) {

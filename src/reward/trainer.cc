@@ -1,5 +1,7 @@
 #include "erlvlm/reward/trainer.h"
 
+#include <ATen/autocast_mode.h>
+
 #include <cmath>
 #include <limits>
 
@@ -8,6 +10,32 @@
 #include "erlvlm/reward/sampler.h"
 
 namespace erlvlm::reward {
+
+namespace {
+// CPU autocast to bfloat16 on this thread while it lives (autocast state is per thread, and a
+// split batch runs its halves on two): convolutions and the head compute in bf16 on bf16 copies
+// of the float weights, their gradients flow back into the float weights.
+struct Bf16Autocast {
+  explicit Bf16Autocast(bool on) : on(on) {
+    if (!on) return;
+    was_enabled = at::autocast::is_cpu_enabled();
+    was_dtype = at::autocast::get_autocast_cpu_dtype();
+    at::autocast::set_autocast_cpu_dtype(at::kBFloat16);
+    at::autocast::set_cpu_enabled(true);
+    at::autocast::increment_nesting();
+  }
+  ~Bf16Autocast() {
+    if (!on) return;
+    if (at::autocast::decrement_nesting() == 0) at::autocast::clear_cache();
+    at::autocast::set_cpu_enabled(was_enabled);
+    at::autocast::set_autocast_cpu_dtype(was_dtype);
+  }
+  Bf16Autocast(const Bf16Autocast&) = delete;
+  Bf16Autocast& operator=(const Bf16Autocast&) = delete;
+  bool on, was_enabled = false;
+  at::ScalarType was_dtype = at::kBFloat16;
+};
+}  // namespace
 
 RewardTrainer::RewardTrainer(RewardEnsemble& ensemble, const FitSettings& settings)
     : ensemble_(ensemble),
@@ -21,12 +49,15 @@ torch::Tensor RewardTrainer::segment_returns(int64_t member, const torch::Tensor
   // frames [N, H, ...] -> the batch's frames [B*H, ...] -> per-frame rewards -> sum over H.
   const int64_t b = static_cast<int64_t>(idx.size()), h = frames.size(1);
   torch::Tensor input;
+  const bool bf16 = settings_.bf16 && frames.scalar_type() == torch::kUInt8;
   if (frames.scalar_type() == torch::kUInt8) {
-    input = image_input(frames, idx);  // gathered, scaled, channels-last in one pass
+    // Gathered, scaled, channels-last in one pass (bf16 directly: autocast would cast it again).
+    image_input(frames, idx.data(), 0, b, input, true, bf16 ? torch::kBFloat16 : torch::kFloat32);
   } else {
     input = frames.index_select(0, torch::tensor(idx, torch::kInt64)).flatten(0, 1);
   }
-  return ensemble_.member_rewards(member, input).view({b, h}).sum(1);
+  Bf16Autocast autocast(bf16);
+  return ensemble_.member_rewards(member, input).to(torch::kFloat32).view({b, h}).sum(1);
 }
 
 double RewardTrainer::step(const RatedSegments& data,

@@ -7,6 +7,7 @@
 
 #include "erlvlm/reward/dataset.h"
 #include "erlvlm/reward/example_dataset.h"
+#include "erlvlm/core/system.h"
 #include "test_util.h"
 
 namespace erlvlm::reward {
@@ -34,8 +35,12 @@ std::vector<double> to_vector(const torch::Tensor& t) {
 }
 
 // The integration test of the issue: imbalanced, partly wrong labels on images whose true
-// value is known; the learned reward must rank held-out images by that value.
-TEST(RewardFit, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
+// value is known; the learned reward must rank held-out images by that value. Also with the
+// convolutions in bfloat16 (reward_fit_precision=bf16).
+class RewardFitPrecision : public ::testing::TestWithParam<bool> {};
+
+TEST_P(RewardFitPrecision, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
+  if (GetParam() && !cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   ExampleDatasetOptions train_opts;
   train_opts.count = 500;
   train_opts.image_size = 64;
@@ -65,6 +70,7 @@ TEST(RewardFit, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
   settings.batch_size = 64;
   settings.max_passes = 20;
   settings.acc_stop = 2.0;  // no early stop
+  settings.bf16 = GetParam();
   RewardEnsemble ensemble(spec, 1);
   double before = spearman(to_vector(ensemble.mean_rewards(held_frames)), truth);
   RewardTrainer trainer(ensemble, settings);
@@ -75,6 +81,8 @@ TEST(RewardFit, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
   EXPECT_GT(summary.last().accuracy, summary.passes.front().accuracy);
   EXPECT_EQ(summary.last().class_counts, counts);
 }
+INSTANTIATE_TEST_SUITE_P(Fp32AndBf16, RewardFitPrecision, ::testing::Values(false, true),
+                         [](const auto& info) { return info.param ? "bf16" : "fp32"; });
 
 // Segments of 3 steps whose rating depends on the sum of their steps' values: the per-step
 // reward must come out monotone in the value (the return is the sum over the segment).

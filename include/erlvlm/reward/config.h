@@ -26,6 +26,7 @@ struct FitSettings {
   int64_t max_passes = 10;             // epochs (the reference's reward_update)
   int64_t least_passes = 0;            // least_reward_update: no early stop before pass index > this
   double acc_stop = 0.97;              // reward_acc_stop: stop once training accuracy exceeds it
+  bool bf16 = false;                   // reward_fit_precision=bf16: CNN forward/backward in bfloat16
   uint64_t seed = 1;
 };
 
