@@ -18,9 +18,10 @@ std::string format_seconds(double s) {
 }
 }  // namespace
 
-Progress::Progress(std::string label, int64_t total, bool enabled)
+Progress::Progress(std::string label, int64_t total, bool enabled, int64_t first)
     : label_(std::move(label)),
       total_(total),
+      first_(first),
       enabled_(enabled),
       is_tty_(isatty(STDERR_FILENO) != 0),
       start_(std::chrono::steady_clock::now()),
@@ -34,7 +35,7 @@ void Progress::update(int64_t done, const std::string& status) {
   if (since_print < (is_tty_ ? 0.1 : 10.0) && done < total_) return;
   last_print_ = now;
   double elapsed = std::chrono::duration<double>(now - start_).count();
-  double rate = elapsed > 0 ? done / elapsed : 0;
+  double rate = elapsed > 0 ? static_cast<double>(done - first_) / elapsed : 0;
   double eta = rate > 0 ? (total_ - done) / rate : -1;
   std::fprintf(stderr, "%s%s %lld/%lld (%.1f/s, ETA %s) %s%s", is_tty_ ? "\r\033[K" : "",
                label_.c_str(), static_cast<long long>(done), static_cast<long long>(total_), rate,

@@ -887,7 +887,7 @@ TrainResult Loop::run() {
 
   start_ = std::chrono::steady_clock::now();
   start_step_ = step_;
-  Progress progress("train", total, options_.show_progress && config_.get_bool("progress"));
+  Progress progress("train", total, options_.show_progress && config_.get_bool("progress"), step_);
   double last_success = NAN;
   bool episode_open = false;
   double ep_learned = 0, ep_true = 0, p_start = NAN;
