@@ -45,14 +45,16 @@ TEST_P(RewardFitPrecision, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
   train_opts.count = 500;
   train_opts.image_size = 64;
   train_opts.noise = 0.15;
-  auto train_dir = scratch_dir("fit_train");
+  // Per precision: ctest runs the two instances at once.
+  const std::string tag = GetParam() ? "_bf16" : "_fp32";
+  auto train_dir = scratch_dir("fit_train" + tag);
   auto items = write_example_dataset(train_dir, train_opts);
   int64_t wrong = std::count_if(items.begin(), items.end(), [](auto& i) { return i.rating != i.true_rating; });
   EXPECT_GT(wrong, 30);  // the labels really are noisy
   ExampleDatasetOptions held_opts = train_opts;
   held_opts.count = 150;
   held_opts.seed = 99;
-  auto held_dir = scratch_dir("fit_held");
+  auto held_dir = scratch_dir("fit_held" + tag);
   auto held = write_example_dataset(held_dir, held_opts);
 
   auto data = load_rating_dataset(train_dir);
