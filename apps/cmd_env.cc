@@ -19,7 +19,7 @@ struct EnvArgs {
 
   void add_to(CLI::App* command) {
     command->add_option("--task", task, "task: sweep-into, drawer-open or soccer (-v2 accepted)")->required();
-    command->add_option("-c,--config", config_files, "YAML files with env keys, applied in order");
+    command->add_option("-c,--config", config_files, "YAML files with env keys, applied in order")->allow_extra_args(false);
     command->add_option("overrides", overrides, "env key=value overrides:\n" + env::env_config_schema().describe());
   }
 

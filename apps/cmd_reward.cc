@@ -154,7 +154,7 @@ void register_reward_commands(CLI::App& app) {
   auto* fit = reward->add_subcommand("fit", "fit a reward ensemble to a rating dataset");
   fit->add_option("--data", fit_args->data, "rating dataset folder (dataset.yaml + ratings.jsonl)")->required();
   fit->add_option("--out", fit_args->out, "model directory to write (only when the fit succeeds)")->required();
-  fit->add_option("--config", fit_args->configs, "YAML config file(s), applied in order");
+  fit->add_option("--config", fit_args->configs, "YAML config file(s), applied in order")->allow_extra_args(false);
   fit->add_flag("--force", fit_args->force, "replace an existing model in --out");
   fit->add_flag("--quiet", fit_args->quiet, "no progress line");
   fit->add_option("overrides", fit_args->overrides, "key=value settings, e.g. reward_loss=ce");

@@ -60,7 +60,10 @@ void run_train(const TrainArgs& a) {
 void register_train_commands(CLI::App& app) {
   auto args = std::make_shared<TrainArgs>();
   auto* train = app.add_subcommand("train", "train an agent from VLM (or synthetic) ratings: ERL-VLM's Algorithm 1");
-  train->add_option("--config", args->configs, "preset YAML file(s), e.g. configs/sweep-into-quick.yaml");
+  // One file per --config (repeatable): a greedy --config took `--config PRESET key=value` for
+  // two files, so the README's own `--config configs/x.yaml method=rbrl` failed.
+  train->add_option("--config", args->configs, "preset YAML file(s), e.g. configs/sweep-into-quick.yaml")
+      ->allow_extra_args(false);
   train->add_option("--run-dir", args->run_dir, "run directory to create (default runs/<preset>-<time>)");
   train->add_option("--resume", args->resume, "continue the run in this directory from its last checkpoint");
   train->add_flag("--quiet", args->quiet, "no progress line");

@@ -379,6 +379,18 @@ TEST(TrainCli, KillNineThenResume) {
   EXPECT_EQ(split(rows.back())[0], "600");
 }
 
+// The README's form: overrides right after the preset (--config takes one file per flag).
+TEST(TrainCli, OverridesMayFollowThePreset) {
+  fs::path dir = scratch("cli-overrides");
+  std::string cmd = erlvlm_binary() + " train --config " + ERLVLM_SOURCE_DIR +
+                    "/configs/drawer-open-quick.yaml num_train_steps=40 eval_frequency=20 num_eval_episodes=1 "
+                    "--run-dir " + dir.string() + " --quiet > /dev/null 2> " + dir.string() + ".err";
+  int rc = std::system(cmd.c_str());
+  ASSERT_EQ(WEXITSTATUS(rc), 0) << read_file(dir.string() + ".err");
+  EXPECT_EQ(load_run_config(dir.string()).get_int("num_train_steps"), 40);
+  EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 3u);  // header + steps 20, 40
+}
+
 TEST(TrainCli, UnknownMethodIsOneLineAndExitTwo) {
   fs::path dir = scratch("cli-bad");
   std::string cmd = erlvlm_binary() + " train --config " + ERLVLM_SOURCE_DIR + "/configs/sweep-into-quick.yaml --run-dir " +
