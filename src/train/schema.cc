@@ -106,6 +106,8 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   if (method != "env-reward" && c.get_int("image_size") < 47)
     throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(c.get_int("image_size")));
   teacher::resolve_labels(c);  // labels agree with num_ratings
+  // The fit's settings now, not at the first rating session thousands of steps in.
+  if (method != "env-reward") reward::fit_settings_from(c);
   return c;
 }
 

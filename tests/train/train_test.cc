@@ -416,6 +416,9 @@ TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
   expect_error([] { resolve_train_config({}, tiny({"method=magic"})); }, "method");
   expect_error([] { resolve_train_config({}, tiny({"num_train_step=5"})); }, "num_train_step");
   expect_error([] { resolve_train_config({}, tiny({"task=pick-place"})); }, "pick-place");
+  // The reward fit's settings fail when the config is read, not at the first rating session.
+  expect_error([] { resolve_train_config({}, tiny({"softmax_temp=-1"})); }, "softmax_temp");
+  expect_error([] { resolve_train_config({}, tiny({"reward_fit_precision=fp16"})); }, "reward_fit_precision");
   fs::path dir = scratch("bad-input");
   train(dir, tiny({"num_train_steps=100", "method=env-reward"}));
   const std::string config_before = read_file((dir / "config.yaml").string());

@@ -52,8 +52,8 @@ class RewardEnsemble {
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
   // Inference of the image CNN in bfloat16 (weights, activations; oneDNN accumulates in
-  // float): ~1.5-2x the float speed on a CPU with AVX512-BF16, outputs within ~1e-3 of float
-  // (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float:
+  // float): 1.45-1.76x the float speed here (AVX512-BF16), rewards within 3e-3 of float, mean
+  // 5e-4 (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float:
   // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
   // Throws where the CPU has no native bf16 (oneDNN would emulate it, slower than float).
   void set_inference_bf16(bool on);
