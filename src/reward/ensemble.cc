@@ -169,11 +169,10 @@ void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
     throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (this one would emulate it, slower than fp32)");
   bf16_ = on;
-  if (!on) bf16_members_.clear(), bf16_copied_from_.clear();
+  if (!on) bf16_members_.clear(), bf16_params_.clear(), float_params_.clear(), bf16_copied_from_.clear();
 }
 
 std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
-  const auto params = parameters();
   if (bf16_members_.empty()) {
     // Fresh modules draw their (discarded) initial weights from the global generator: put its
     // state back so that enabling bf16 changes no later random draw.
@@ -181,21 +180,21 @@ std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
     const auto rng_state = gen.get_state();
     for (int64_t m = 0; m < size(); ++m) {
       ImageRewardNet net(spec_.image_size);
-      for (auto& p : net->parameters()) p.set_requires_grad(false);
+      for (auto& p : net->parameters()) p.set_requires_grad(false), bf16_params_.push_back(p);
       bf16_members_.emplace_back(net);
     }
     gen.set_state(rng_state);
-    bf16_copied_from_.assign(params.size(), {nullptr, -1});
+    float_params_ = parameters();  // the same order, member by member
+    bf16_copied_from_.assign(float_params_.size(), {nullptr, -1});
   }
-  std::vector<torch::Tensor> copies;
-  for (auto& member : bf16_members_)
-    for (auto& p : member.ptr()->parameters()) copies.push_back(p);
+  // Called for every step's reward: only the parameters that changed are converted.
   torch::NoGradGuard no_grad;
-  for (size_t i = 0; i < params.size(); ++i) {
-    const std::pair<const void*, int64_t> from{params[i].data_ptr(), params[i]._version()};
+  for (size_t i = 0; i < float_params_.size(); ++i) {
+    const auto& param = float_params_[i];
+    const std::pair<const void*, int64_t> from{param.data_ptr(), param._version()};
     if (bf16_copied_from_[i] == from) continue;
-    auto value = params[i].detach().to(torch::kBFloat16);
-    copies[i].set_data(value.dim() == 4 ? value.contiguous(torch::MemoryFormat::ChannelsLast) : value);
+    auto value = param.detach().to(torch::kBFloat16);
+    bf16_params_[i].set_data(value.dim() == 4 ? value.contiguous(torch::MemoryFormat::ChannelsLast) : value);
     bf16_copied_from_[i] = from;
   }
   return bf16_members_;

@@ -74,6 +74,7 @@ class RewardEnsemble {
   // version) they were copied from; any in-place change bumps a tensor's version.
   bool bf16_ = false;
   std::vector<torch::nn::AnyModule> bf16_members_;
+  std::vector<torch::Tensor> bf16_params_, float_params_;  // their parameters, in one order
   std::vector<std::pair<const void*, int64_t>> bf16_copied_from_;
   std::vector<torch::nn::AnyModule>& inference_members();
 };
