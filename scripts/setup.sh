@@ -7,6 +7,7 @@ cd "$(dirname "$0")/.."
 PACKAGES=(
   build-essential cmake ninja-build ccache pkg-config git
   libtorch-dev libopenblas0-pthread          # tensors/autograd; OpenBLAS (without it: reference BLAS, ~8x slower)
+  libdnnl-dev                                 # oneDNN (libtorch's own) called directly: the policies' sgemm
   libmujoco-dev libqhull-dev                  # physics (find_package(mujoco) needs qhull's headers)
   libegl-dev libegl-mesa0 libgl1-mesa-dri libgl-dev  # headless EGL rendering (Mesa here, NVIDIA on a GPU box)
   libcpp-httplib-dev libssl-dev openssl       # VLM HTTP(S) clients and the tests' local (TLS) servers

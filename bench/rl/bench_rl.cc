@@ -1,11 +1,12 @@
 // SAC gradient updates per second at the paper's MetaWorld sizes (obs 39, action 4, 3 x 256,
 // batch 512), and PEBBLE's state-entropy update with 1,000 and 10,000 stored states.
-// Argument: compute threads.
+// Arguments: OpenMP threads (oneDNN: the policies' sgemm) and OpenBLAS threads.
 #include <benchmark/benchmark.h>
 
 #include "erlvlm/core/system.h"
 #include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
+#include "erlvlm/rl/dense.h"
 #include "erlvlm/rl/sac.h"
 
 using namespace erlvlm::rl;
@@ -46,6 +47,24 @@ void BM_StateEntropyUpdate(benchmark::State& state) {
   for (auto _ : state) agent.update_state_entropy(buf, ++step);
   state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
 }
+
+// One [512, 256] x [256, 256] product, SAC's commonest, on OpenBLAS (torch::mm, as Debian's
+// libtorch runs it) or on oneDNN (rl::sgemm, what the policies use). Argument: threads.
+void BM_Gemm(benchmark::State& state, bool onednn) {
+  const int threads = static_cast<int>(state.range(0));
+  erlvlm::reward::set_compute_threads(onednn ? threads : 1, onednn ? -1 : threads);
+  auto a = torch::randn({512, 256}), b = torch::randn({256, 256}), c = torch::empty({512, 256});
+  for (auto _ : state) {
+    if (onednn)
+      sgemm(a, b, c);
+    else
+      torch::mm_out(c, a, b);
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(2.0 * 512 * 256 * 256 * 1e-9,
+                                                 benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK_CAPTURE(BM_Gemm, openblas, false)->ArgName("threads")->Arg(1)->Arg(2)->UseRealTime();
+BENCHMARK_CAPTURE(BM_Gemm, onednn, true)->ArgName("threads")->Arg(1)->Arg(2)->UseRealTime();
 
 }  // namespace
 

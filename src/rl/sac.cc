@@ -3,6 +3,7 @@
 #include <cmath>
 
 #include "erlvlm/core/error.h"
+#include "erlvlm/rl/dense.h"
 
 namespace erlvlm::rl {
 namespace {
@@ -66,7 +67,7 @@ TwinCriticImpl::TwinCriticImpl(int64_t obs_dim, int64_t action_dim, int64_t hidd
 torch::Tensor TwinCriticImpl::forward(const torch::Tensor& obs, const torch::Tensor& action) {
   auto x = torch::cat({obs, action}, 1).unsqueeze(0).expand({2, -1, -1});
   for (size_t l = 0; l < weights.size(); ++l) {
-    x = torch::baddbmm(biases[l], x, weights[l]);
+    x = grouped_linear(x, weights[l], biases[l]);
     if (l + 1 < weights.size()) x = torch::relu(x);
   }
   return x;
@@ -89,7 +90,15 @@ ActorImpl::ActorImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_
 }
 
 std::pair<torch::Tensor, torch::Tensor> ActorImpl::forward(const torch::Tensor& obs) {
-  auto out = trunk->forward(obs).chunk(2, -1);
+  // The trunk's Linear layers through grouped_linear (oneDNN), as one group: same parameters.
+  auto x = obs.unsqueeze(0);
+  for (const auto& m : trunk->children()) {
+    if (auto* lin = m->as<torch::nn::Linear>())
+      x = grouped_linear(x, lin->weight.t().unsqueeze(0), lin->bias.view({1, 1, -1}));
+    else
+      x = torch::relu(x);
+  }
+  auto out = x.squeeze(0).chunk(2, -1);
   // log std squashed into [min, max] by tanh, as in PEBBLE's DiagGaussianActor.
   auto log_std = log_std_min + 0.5 * (log_std_max - log_std_min) * (torch::tanh(out[1]) + 1);
   return {out[0], log_std};

@@ -2,6 +2,8 @@
 
 #include <cmath>
 
+#include "erlvlm/rl/dense.h"
+
 namespace erlvlm::rl {
 
 torch::Tensor knn_distance(const torch::Tensor& queries, const torch::Tensor& reference, int64_t k,
@@ -13,7 +15,8 @@ torch::Tensor knn_distance(const torch::Tensor& queries, const torch::Tensor& re
   torch::Tensor best;                      // [B, keep] smallest squared distances so far
   for (int64_t start = 0; start < n; start += chunk) {
     auto r = reference.slice(0, start, std::min(n, start + chunk));
-    auto d2 = torch::addmm(q2 + r.pow(2).sum(1).unsqueeze(0), queries, r.t(), 1.0, -2.0);
+    auto d2 = q2 + r.pow(2).sum(1).unsqueeze(0);  // |q|^2 + |r|^2 - 2 q.r
+    sgemm(queries, r.t(), d2, -2.0f, 1.0f);
     auto merged = best.defined() ? torch::cat({best, d2}, 1) : d2;
     best = std::get<0>(merged.topk(std::min<int64_t>(keep, merged.size(1)), 1, /*largest=*/false));
   }

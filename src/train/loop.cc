@@ -140,20 +140,11 @@ rl::SacSettings sac_settings_from(const Config& c) {
   return s;
 }
 
-// The cores go to one thread pool at a time: the CNN reward model runs on OpenMP (oneDNN), the
-// SAC and k-NN matrix products on OpenBLAS, and both pools with every core oversubscribe them.
-// So the loop runs in the policy's setting (OpenMP 1, OpenBLAS `threads`: SAC at batch 512 40-42
-// updates/s here against 30-36 on one thread) and a reward fit or relabelling switches to the
-// CNN's (OpenMP `threads`, OpenBLAS 1) while it lasts. Batch-1 reward inference at each step
-// runs on one core either way (RewardEnsemble::all_member_rewards).
-void use_policy_threads(int threads) { reward::set_compute_threads(1, threads <= 0 ? 0 : threads); }
-struct RewardModelThreads {
-  explicit RewardModelThreads(int threads) : threads(threads) { reward::set_compute_threads(threads, -1); }
-  ~RewardModelThreads() { use_policy_threads(threads); }
-  RewardModelThreads(const RewardModelThreads&) = delete;
-  RewardModelThreads& operator=(const RewardModelThreads&) = delete;
-  int threads;
-};
+// Every phase computes on OpenMP's threads (`threads` of them): the CNN reward model's
+// convolutions on oneDNN, and the SAC and k-NN matrix products on oneDNN's sgemm (rl/dense.h).
+// OpenBLAS keeps one thread, so the two pools never oversubscribe the cores. Batch-1 reward
+// inference at each step runs on one core (RewardEnsemble::all_member_rewards).
+void use_compute_threads(int threads) { reward::set_compute_threads(threads, -1); }
 
 // Everything the loop keeps per stored step, indexed like the replay buffer's slots.
 struct StepStore {
@@ -279,7 +270,7 @@ Loop::Loop(const Config& config, const TrainOptions& options)
   seed_ = static_cast<uint64_t>(config_.get_int("seed"));
   num_classes_ = config_.get_int("num_ratings");
   class_counts_.assign(preferences() ? 3 : num_classes_, 0);
-  use_policy_threads(static_cast<int>(config_.get_int("threads")));
+  use_compute_threads(static_cast<int>(config_.get_int("threads")));
 
   env_ = env::make_env(config_);
   eval_env_ = env::make_env(config_);
@@ -496,7 +487,6 @@ void Loop::preference_session() {
 void Loop::fit_reward() {
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
   if (m == 0) return;
-  RewardModelThreads threads(static_cast<int>(config_.get_int("threads")));
   reward::FitSettings fs_ = reward::fit_settings_from(config_);
   fs_.seed = seed_ * 7 + 5 + static_cast<uint64_t>(sessions_) * 104729;
   reward::RewardTrainer trainer(*ensemble_, fs_);
@@ -527,7 +517,6 @@ void Loop::fit_reward() {
 
 void Loop::relabel() {
   const int64_t batch = config_.get_int("reward_infer_batch");
-  RewardModelThreads threads(static_cast<int>(config_.get_int("threads")));
   if (!learned()) {
     buffer_->relabel([&](const torch::Tensor& slots) { return store_.true_reward.index_select(0, slots).to(torch::kFloat32); },
                      batch);

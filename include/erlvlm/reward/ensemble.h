@@ -91,9 +91,9 @@ void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first
 torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows);
 
 // Sets libtorch's intra-op (OpenMP) threads and OpenBLAS's own pool; 0 = all cores.
-// Convolutions (oneDNN) run on the OpenMP threads; matrix products of MLPs on OpenBLAS's.
-// Giving both pools every core oversubscribes them (each spins while the other works), so a
-// phase picks one: blas_threads < 0 means 1 (the default, for the CNN reward model).
+// Convolutions and the policies' sgemm (oneDNN, rl/dense.h) run on the OpenMP threads; torch's
+// own float matrix products (an MLP reward net's) on OpenBLAS's. Giving both pools every core
+// oversubscribes them (each spins while the other works): blas_threads < 0 means 1 (the default).
 void set_compute_threads(int threads, int blas_threads = -1);
 
 // Runs task(0..tasks-1) with one core per task: with W = min(tasks, compute threads) > 1,
