@@ -48,6 +48,15 @@ void BM_StateEntropyUpdate(benchmark::State& state) {
   state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// One exploration action (batch 1 through the actor), as the loop takes at every step.
+void BM_Act(benchmark::State& state) {
+  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), -1);
+  SacAgent agent(39, 4, SacSettings{}, 1);
+  std::vector<float> obs(39, 0.1f), action(4);
+  for (auto _ : state) agent.act(obs.data(), action.data(), true);
+}
+BENCHMARK(BM_Act)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMicrosecond)->UseRealTime();
+
 // One [512, 256] x [256, 256] product, SAC's commonest, on OpenBLAS (torch::mm, as Debian's
 // libtorch runs it) or on oneDNN (rl::sgemm, what the policies use). Argument: threads.
 void BM_Gemm(benchmark::State& state, bool onednn) {
