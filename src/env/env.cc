@@ -50,7 +50,7 @@ ConfigSchema env_config_schema() {
                   {"fixed", "random"})
       .add_string("assets", "builtin", "scene source: builtin (the project's own MJCF) or metaworld:DIR (MetaWorld's asset folder)")
       .add_int("image_size", 224, "rendered image width and height in pixels")
-      .add_string("render_quality", "fast", "fast (no shadows or multisampling) or full (as the scene XML says)",
+      .add_string("render_quality", "fast", "fast (no shadows, multisampling or reflections) or full (as the scene XML says)",
                   {"fast", "full"})
       .add_int("max_episode_steps", 500, "steps per episode (truncation)")
       .add_string("camera", "", "camera name; empty: the task's ERL-VLM camera (<task>-v2)");
@@ -65,7 +65,7 @@ std::unique_ptr<Env> make_env(const Config& config) {
   const int64_t size = config.get_int("image_size");
   if (size < 1 || size > 4096) throw Error("image_size must be in 1..4096, got " + std::to_string(size));
   options.image_size = static_cast<int>(size);
-  options.render_quality = config.get_string("render_quality") == "full" ? RenderQuality::Full : RenderQuality::Fast;
+  options.render_quality = config.get_string("render_quality") == "full" ? RenderQuality::full() : RenderQuality::fast();
   const int64_t steps = config.get_int("max_episode_steps");
   if (steps < 1 || steps > 1000000) throw Error("max_episode_steps must be in 1..1000000, got " + std::to_string(steps));
   options.max_episode_steps = static_cast<int>(steps);

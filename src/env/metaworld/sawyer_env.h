@@ -14,7 +14,7 @@ struct SawyerOptions {
   StartMode start = StartMode::Fixed;
   std::string assets = "builtin";  // or "metaworld:DIR"
   int image_size = 224;
-  RenderQuality render_quality = RenderQuality::Fast;
+  RenderQuality render_quality = RenderQuality::fast();
   int max_episode_steps = 500;
   std::string camera;  // empty: the task's ERL-VLM camera
 };

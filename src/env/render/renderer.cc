@@ -134,7 +134,7 @@ Renderer::Renderer(mjModel* model, int width, int height, RenderQuality quality,
 
   model->vis.global.offwidth = std::max(model->vis.global.offwidth, width);
   model->vis.global.offheight = std::max(model->vis.global.offheight, height);
-  if (quality == RenderQuality::Fast) model->vis.quality.offsamples = 0;
+  if (!quality.multisampling) model->vis.quality.offsamples = 0;
 
   std::lock_guard<std::mutex> lock(render_mutex());
   EglContext::instance().make_current();
@@ -150,7 +150,8 @@ Renderer::Renderer(mjModel* model, int width, int height, RenderQuality quality,
     mjr_freeContext(&context_);
     throw Error("cannot render: MuJoCo could not create an offscreen framebuffer");
   }
-  scene_.flags[mjRND_SHADOW] = quality == RenderQuality::Full;
+  scene_.flags[mjRND_SHADOW] = quality.shadows;
+  scene_.flags[mjRND_REFLECTION] = quality.reflections;
   camera_.type = mjCAMERA_FIXED;
   camera_.fixedcamid = camera_id_;
   buffer_.resize(static_cast<size_t>(width) * height * 3);

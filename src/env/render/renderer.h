@@ -13,9 +13,19 @@
 
 namespace erlvlm::env {
 
-enum class RenderQuality {
-  Fast,  // no shadows, no multisampling: ~10x cheaper on a CPU rasteriser
-  Full,  // as the scene XML says (MetaWorld: shadows, 4x MSAA), matching the reference images
+// What the renderer draws beyond lit geometry; each costs time on a CPU rasteriser.
+struct RenderQuality {
+  bool shadows = false;
+  bool multisampling = false;  // the model's offsamples (MetaWorld: 4x)
+  // Reflective planes make MuJoCo draw the whole scene once more, mirrored (~40% of a fast
+  // frame here). The three tasks' cameras see no reflecting plane: their frames are the same
+  // bytes without it (test RenderTest.FastDropsOnlyInvisibleReflections).
+  bool reflections = false;
+
+  // No shadows, multisampling or reflections: ~10x cheaper than full on llvmpipe.
+  static RenderQuality fast() { return {}; }
+  // As the scene XML says (MetaWorld: shadows, 4x MSAA), matching the reference images.
+  static RenderQuality full() { return {true, true, true}; }
 };
 
 class Renderer {
