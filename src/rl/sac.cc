@@ -4,6 +4,7 @@
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/rl/dense.h"
+#include "erlvlm/rl/sac_gradients.h"
 
 namespace erlvlm::rl {
 namespace {
@@ -13,17 +14,6 @@ void orthogonal_init(torch::Tensor weight, torch::Tensor bias) {
   torch::NoGradGuard g;
   torch::nn::init::orthogonal_(weight);
   bias.zero_();
-}
-
-// log N(x; mu, std) summed over dims, minus the tanh change of variables
-// log(1 - tanh(x)^2) = 2 (log 2 - x - softplus(-2x)).
-torch::Tensor squashed_log_prob(const torch::Tensor& pre_tanh, const torch::Tensor& mu,
-                                const torch::Tensor& log_std) {
-  static const double log_sqrt_2pi = 0.5 * std::log(2 * M_PI);
-  auto z = (pre_tanh - mu) * torch::exp(-log_std);
-  auto gaussian = -0.5 * z.pow(2) - log_std - log_sqrt_2pi;
-  auto correction = 2.0 * (std::log(2.0) - pre_tanh - torch::softplus(-2.0 * pre_tanh));
-  return (gaussian - correction).sum(-1, true);
 }
 
 void soft_update(TwinCritic& target, const TwinCritic& source, double tau) {
@@ -117,7 +107,10 @@ SacAgent::SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& s, ui
   alpha_opt_ = adam({log_alpha_});
   reset_critic();
   obs_buffer_ = torch::empty({1, obs_dim});
+  gradients_ = std::make_unique<SacGradients>();
 }
+
+SacAgent::~SacAgent() = default;
 
 void SacAgent::reset_critic() {
   critic_ = TwinCritic(obs_dim_, action_dim_, settings_.hidden, settings_.hidden_layers);
@@ -130,13 +123,6 @@ void SacAgent::reset_critic() {
 }
 
 double SacAgent::alpha() const { return std::exp(log_alpha_.item<double>()); }
-
-torch::Tensor SacAgent::sample_actions(const torch::Tensor& obs, torch::Tensor* log_prob) {
-  auto [mu, log_std] = actor_->forward(obs);
-  auto pre_tanh = mu + torch::randn_like(mu) * log_std.exp();  // reparameterised
-  *log_prob = squashed_log_prob(pre_tanh, mu, log_std);
-  return torch::tanh(pre_tanh);
-}
 
 void SacAgent::act(const float* obs, float* action, bool sample) {
   c10::InferenceMode guard;
@@ -158,45 +144,23 @@ void SacAgent::act(const float* obs, float* action, bool sample) {
 }
 
 SacStats SacAgent::update_from(const TransitionBatch& b, const torch::Tensor& reward, int64_t step) {
+  // Gradients by hand (sac_gradients.h), parameters updated in place: no autograd graph.
+  torch::NoGradGuard no_grad;
   SacStats stats;
-  const auto alpha_now = log_alpha_.detach().exp();
-  // Critic: r + gamma * not_done * (min Q'(s', a') - alpha log pi(a'|s')).
-  torch::Tensor target_q;
-  {
-    torch::NoGradGuard g;
-    torch::Tensor next_log_prob;
-    auto next_action = sample_actions(b.next_obs, &next_log_prob);
-    auto tq = critic_target_->forward(b.next_obs, next_action);
-    auto target_v = torch::min(tq[0], tq[1]) - alpha_now * next_log_prob;
-    target_q = reward + b.not_done_no_max * settings_.discount * target_v;
-  }
-  auto q = critic_->forward(b.obs, b.action);
-  auto critic_loss = (q - target_q.unsqueeze(0)).pow(2).mean({1, 2}).sum();
-  critic_opt_->zero_grad();
-  critic_loss.backward();
-  critic_opt_->step();
-  stats.critic_loss = critic_loss.item<double>();
+  const double alpha_now = log_alpha_.exp().item<float>();
+  stats.critic_loss = gradients_->critic_loss(actor_, critic_, critic_target_, b, reward, alpha_now,
+                                              settings_.discount);
+  adam_step(*critic_opt_, gradients_->critic_grads());
 
   if (step % settings_.actor_update_frequency == 0) {
-    // The actor's gradient flows through Q's inputs only: no weight gradients for the critic.
-    for (auto& p : critic_->parameters()) p.set_requires_grad(false);
-    torch::Tensor log_prob;
-    auto action = sample_actions(b.obs, &log_prob);
-    auto qpi = critic_->forward(b.obs, action);
-    auto actor_loss = (alpha_now * log_prob - torch::min(qpi[0], qpi[1])).mean();
-    actor_opt_->zero_grad();
-    actor_loss.backward();
-    actor_opt_->step();
-    for (auto& p : critic_->parameters()) p.set_requires_grad(true);
-    stats.actor_loss = actor_loss.item<double>();
-    auto lp = log_prob.detach();
-    stats.entropy = -lp.mean().item<double>();
+    const auto actor = gradients_->actor_loss(actor_, critic_, b.obs, alpha_now);
+    adam_step(*actor_opt_, gradients_->actor_grads());
+    stats.actor_loss = actor.loss;
+    stats.entropy = -actor.mean_log_prob;
     if (settings_.learnable_temperature) {
+      // d/d log alpha of mean(alpha (-log pi - target entropy)), alpha = exp(log alpha).
       const double target_entropy = -static_cast<double>(action_dim_);
-      auto alpha_loss = (log_alpha_.exp() * (-lp - target_entropy)).mean();
-      alpha_opt_->zero_grad();
-      alpha_loss.backward();
-      alpha_opt_->step();
+      adam_step(*alpha_opt_, {torch::full({1}, alpha_now * (-actor.mean_log_prob - target_entropy))});
     }
   }
   if (step % settings_.critic_target_update_frequency == 0)

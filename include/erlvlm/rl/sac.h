@@ -28,7 +28,7 @@ struct SacSettings {
   double log_std_min = -5, log_std_max = 2;
 };
 
-// Twin Q networks evaluated as one batched MLP ([2, B, ...] through baddbmm): half the kernel
+// Twin Q networks evaluated as one batched MLP ([2, B, ...] through grouped_linear): half the kernel
 // launches of two separate nets, the same arithmetic.
 struct TwinCriticImpl : torch::nn::Module {
   TwinCriticImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers);
@@ -51,9 +51,12 @@ struct SacStats {
   double critic_loss = 0, actor_loss = 0, alpha = 0, entropy = 0, batch_reward = 0;
 };
 
+class SacGradients;
+
 class SacAgent {
  public:
   SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& settings, uint64_t seed);
+  ~SacAgent();
 
   // One action in [-1, 1]^A: sampled (exploration) or the mean (evaluation).
   void act(const float* obs, float* action, bool sample);
@@ -74,9 +77,15 @@ class SacAgent {
   void load(torch::serialize::InputArchive& archive);
   std::mt19937_64& rng() { return rng_; }
 
+  // The networks and the temperature, as the update reads and writes them (tests compare the
+  // hand-derived gradients with autograd on these).
+  Actor& actor() { return actor_; }
+  TwinCritic& critic() { return critic_; }
+  TwinCritic& critic_target() { return critic_target_; }
+  const torch::Tensor& log_alpha() const { return log_alpha_; }
+
  private:
   SacStats update_from(const TransitionBatch& batch, const torch::Tensor& reward, int64_t step);
-  torch::Tensor sample_actions(const torch::Tensor& obs, torch::Tensor* log_prob);
   int64_t obs_dim_, action_dim_;
   SacSettings settings_;
   Actor actor_{nullptr};
@@ -86,6 +95,7 @@ class SacAgent {
   std::mt19937_64 rng_;
   RunningStd entropy_stats_;
   torch::Tensor obs_buffer_;
+  std::unique_ptr<SacGradients> gradients_;  // the update's buffers (sac_gradients.h)
 };
 
 }  // namespace erlvlm::rl

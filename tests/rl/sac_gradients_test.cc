@@ -1,0 +1,157 @@
+// The hand-derived SAC gradients and the fused Adam step against the autograd formulation
+// they replace (kept here as the reference): the same losses, gradients and parameters to
+// float rounding, with the same noise drawn from torch's generator.
+#include "erlvlm/rl/sac_gradients.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+namespace erlvlm::rl {
+namespace {
+
+// SAC's policy draw as written for autograd: log N(pre; mu, std) minus the tanh change of
+// variables 2 (log 2 - pre - softplus(-2 pre)), summed over action dimensions.
+torch::Tensor reference_sample(Actor& actor, const torch::Tensor& obs, torch::Tensor* log_prob) {
+  auto [mu, log_std] = actor->forward(obs);
+  auto pre = mu + torch::randn_like(mu) * log_std.exp();
+  auto z = (pre - mu) * torch::exp(-log_std);
+  auto gaussian = -0.5 * z.pow(2) - log_std - 0.5 * std::log(2 * M_PI);
+  auto correction = 2.0 * (std::log(2.0) - pre - torch::softplus(-2.0 * pre));
+  *log_prob = (gaussian - correction).sum(-1, true);
+  return torch::tanh(pre);
+}
+
+// Within float rounding of autograd's summation order: relative to the tensor's largest entry.
+void expect_close(const torch::Tensor& got, const torch::Tensor& want, const std::string& what) {
+  ASSERT_EQ(got.sizes(), want.sizes()) << what;
+  const double scale = want.abs().max().item<double>();
+  const double diff = (got - want).abs().max().item<double>();
+  EXPECT_LE(diff, 1e-5 * scale + 1e-9) << what << ": largest difference " << diff << " of " << scale;
+}
+
+struct Fixture {
+  SacAgent agent{39, 4, SacSettings{}, 11};
+  ReplayBuffer buffer{4096, 39, 4};
+  std::mt19937_64 rng{3};
+
+  Fixture() {
+    torch::set_num_threads(2);
+    std::normal_distribution<float> normal;
+    std::vector<float> obs(39), next(39), action(4);
+    for (int i = 0; i < 4096; ++i) {
+      for (auto& x : obs) x = normal(rng);
+      for (auto& x : next) x = normal(rng);
+      for (auto& x : action) x = std::tanh(normal(rng));
+      buffer.add(obs.data(), action.data(), normal(rng), next.data(), i % 500 == 499, false);
+    }
+    // Away from the initial weights, so every term of the gradients is exercised.
+    for (int64_t step = 1; step <= 30; ++step) agent.update(buffer, step);
+  }
+};
+
+TEST(SacGradients, CriticGradientsMatchAutograd) {
+  Fixture f;
+  const auto& batch = f.buffer.sample(512, f.rng);
+  const double alpha = 0.37, discount = 0.99;
+  at::Generator gen = at::detail::getDefaultCPUGenerator();
+  const auto noise_state = gen.get_state();
+  SacGradients gradients;
+  const double loss = gradients.critic_loss(f.agent.actor(), f.agent.critic(), f.agent.critic_target(), batch,
+                                            batch.reward, alpha, discount);
+
+  gen.set_state(noise_state);
+  torch::Tensor target_q;
+  {
+    torch::NoGradGuard no_grad;
+    torch::Tensor next_log_prob;
+    auto next_action = reference_sample(f.agent.actor(), batch.next_obs, &next_log_prob);
+    auto tq = f.agent.critic_target()->forward(batch.next_obs, next_action);
+    target_q = batch.reward + batch.not_done_no_max * discount * (torch::min(tq[0], tq[1]) - alpha * next_log_prob);
+  }
+  auto q = f.agent.critic()->forward(batch.obs, batch.action);
+  auto reference = (q - target_q.unsqueeze(0)).pow(2).mean({1, 2}).sum();
+  auto params = f.agent.critic()->parameters();
+  for (auto& p : params) p.mutable_grad() = torch::Tensor();
+  reference.backward();
+
+  EXPECT_NEAR(loss, reference.item<double>(), 1e-4 * std::abs(reference.item<double>()));
+  ASSERT_EQ(gradients.critic_grads().size(), params.size());
+  for (size_t i = 0; i < params.size(); ++i)
+    expect_close(gradients.critic_grads()[i], params[i].grad(), "critic parameter " + std::to_string(i));
+}
+
+TEST(SacGradients, ActorGradientsMatchAutogradAndLeaveTheCriticAlone) {
+  Fixture f;
+  const auto& batch = f.buffer.sample(512, f.rng);
+  const double alpha = 0.37;
+  at::Generator gen = at::detail::getDefaultCPUGenerator();
+  const auto noise_state = gen.get_state();
+  auto critic_before = f.agent.critic()->parameters()[0].clone();
+  SacGradients gradients;
+  const auto result = gradients.actor_loss(f.agent.actor(), f.agent.critic(), batch.obs, alpha);
+  EXPECT_TRUE(torch::equal(critic_before, f.agent.critic()->parameters()[0]));
+
+  gen.set_state(noise_state);
+  for (auto& p : f.agent.critic()->parameters()) p.set_requires_grad(false);
+  torch::Tensor log_prob;
+  auto action = reference_sample(f.agent.actor(), batch.obs, &log_prob);
+  auto qpi = f.agent.critic()->forward(batch.obs, action);
+  auto reference = (alpha * log_prob - torch::min(qpi[0], qpi[1])).mean();
+  auto params = f.agent.actor()->parameters();
+  for (auto& p : params) p.mutable_grad() = torch::Tensor();
+  reference.backward();
+
+  EXPECT_NEAR(result.loss, reference.item<double>(), 1e-4 * std::abs(reference.item<double>()) + 1e-6);
+  EXPECT_NEAR(result.mean_log_prob, log_prob.mean().item<double>(), 1e-4 * std::abs(log_prob.mean().item<double>()));
+  ASSERT_EQ(gradients.actor_grads().size(), params.size());
+  for (size_t i = 0; i < params.size(); ++i)
+    expect_close(gradients.actor_grads()[i], params[i].grad(), "actor parameter " + std::to_string(i));
+}
+
+// Three steps on random gradients give torch::optim::Adam's parameters; its state, saved
+// after fused steps, loads into torch's Adam, which then continues alike.
+TEST(SacGradients, AdamStepIsTorchAdamAndSharesItsState) {
+  torch::manual_seed(5);
+  auto fused_param = torch::randn({64, 33}), torch_param = fused_param.clone().requires_grad_(true);
+  fused_param.requires_grad_(true);
+  auto options = torch::optim::AdamOptions(3e-4).betas(std::make_tuple(0.9, 0.999));
+  torch::optim::Adam fused({fused_param}, options), reference({torch_param}, options);
+  for (int step = 0; step < 3; ++step) {
+    auto grad = torch::randn({64, 33}) * (step + 1);
+    torch_param.mutable_grad() = grad.clone();
+    reference.step();
+    adam_step(fused, {grad});
+    EXPECT_LE((fused_param - torch_param).abs().max().item<double>(), 1e-6);  // a step is 3e-4
+  }
+
+  std::stringstream saved;
+  {
+    torch::serialize::OutputArchive archive;
+    fused.save(archive);
+    archive.save_to(saved);
+  }
+  auto restored_param = fused_param.detach().clone().requires_grad_(true);
+  torch::optim::Adam restored({restored_param}, options);
+  torch::serialize::InputArchive archive;
+  archive.load_from(saved);
+  restored.load(archive);
+  auto grad = torch::randn({64, 33});
+  restored_param.mutable_grad() = grad.clone();
+  restored.step();
+  adam_step(fused, {grad});
+  EXPECT_LE((fused_param - restored_param).abs().max().item<double>(), 1e-6);
+}
+
+TEST(SacGradients, AdamStepRefusesMismatchedGradients) {
+  auto p = torch::zeros({4, 4}).requires_grad_(true);
+  torch::optim::Adam optimizer({p}, torch::optim::AdamOptions(1e-3));
+  EXPECT_THROW(adam_step(optimizer, {}), std::exception);
+  EXPECT_THROW(adam_step(optimizer, {torch::zeros({4, 5})}), std::exception);
+  torch::optim::Adam decaying({p}, torch::optim::AdamOptions(1e-3).weight_decay(0.1));
+  EXPECT_THROW(adam_step(decaying, {torch::zeros({4, 4})}), std::exception);
+}
+
+}  // namespace
+}  // namespace erlvlm::rl
