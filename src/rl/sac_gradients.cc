@@ -105,7 +105,8 @@ void add_bias(torch::Tensor& y, const torch::Tensor& b, bool relu) {
 void relu_mask(torch::Tensor& grad, const torch::Tensor& output) {
   float* g = grad.data_ptr<float>();
   const float* h = output.data_ptr<float>();
-  at::parallel_for(0, grad.numel(), 16384, [&](int64_t lo, int64_t hi) { kernels::relu_mask(g + lo, h + lo, hi - lo); });
+  at::parallel_for(0, grad.numel(), 16384,
+                   [&](int64_t lo, int64_t hi) { kernels::relu_mask(g + lo, h + lo, hi - lo); });
 }
 
 // log sqrt(2 pi), and softplus as torch computes it (linear above 20).
@@ -114,7 +115,7 @@ float softplus(float x) { return x > 20.0f ? x : std::log1p(std::exp(x)); }
 
 // Forward through G nets on pass.input [B, in]; pass.outputs[l] gets layer l's output.
 void forward(const std::vector<Layer>& layers, SacGradients::Pass& pass,
-                    const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t slot) {
+             const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t slot) {
   const int64_t batch = pass.input.size(0);
   pass.outputs.resize(layers.size());
   for (size_t l = 0; l < layers.size(); ++l) {
@@ -133,8 +134,8 @@ void forward(const std::vector<Layer>& layers, SacGradients::Pass& pass,
 // layers' gradient views when `weight_grads`, and when `input_grad` is given, the gradient
 // of the shared input's columns [c0, c1) summed over the G nets.
 void backward(const std::vector<Layer>& layers, const SacGradients::Pass& pass, torch::Tensor dy,
-                     bool weight_grads, torch::Tensor* input_grad, int64_t c0, int64_t c1,
-                     const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t delta_slot) {
+              bool weight_grads, torch::Tensor* input_grad, int64_t c0, int64_t c1,
+              const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t delta_slot) {
   const int64_t batch = pass.input.size(0);
   const auto ones = buffer(kOnes, {1, batch});
   auto delta = dy;
