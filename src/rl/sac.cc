@@ -79,14 +79,20 @@ ActorImpl::ActorImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_
     if (auto* lin = m->as<torch::nn::Linear>()) orthogonal_init(lin->weight, lin->bias);
 }
 
+std::pair<torch::Tensor, torch::Tensor> ActorImpl::as_group(const torch::Tensor& weight, const torch::Tensor& bias) {
+  return {weight.t().unsqueeze(0), bias.view({1, 1, -1})};
+}
+
 std::pair<torch::Tensor, torch::Tensor> ActorImpl::forward(const torch::Tensor& obs) {
   // The trunk's Linear layers through grouped_linear (oneDNN), as one group: same parameters.
   auto x = obs.unsqueeze(0);
   for (const auto& m : trunk->children()) {
-    if (auto* lin = m->as<torch::nn::Linear>())
-      x = grouped_linear(x, lin->weight.t().unsqueeze(0), lin->bias.view({1, 1, -1}));
-    else
+    if (auto* lin = m->as<torch::nn::Linear>()) {
+      const auto [w, b] = as_group(lin->weight, lin->bias);
+      x = grouped_linear(x, w, b);
+    } else {
       x = torch::relu(x);
+    }
   }
   auto out = x.squeeze(0).chunk(2, -1);
   // log std squashed into [min, max] by tanh, as in PEBBLE's DiagGaussianActor.

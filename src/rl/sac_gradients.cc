@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <functional>
+#include <tuple>
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/rl/dense.h"
@@ -68,7 +69,7 @@ std::vector<Layer> critic_layers(TwinCritic& critic, std::vector<torch::Tensor>*
   return layers;
 }
 
-// The actor's nn::Linear layers as one-net layers: y = x W^T + b, so w = W^T (a view).
+// The actor's nn::Linear layers as one-net layers (ActorImpl::as_group: y = x W^T + b).
 std::vector<Layer> actor_layers(Actor& actor, std::vector<torch::Tensor>* grads) {
   const auto params = actor->parameters();
   if (grads) ensure_grads(params, *grads);
@@ -79,8 +80,9 @@ std::vector<Layer> actor_layers(Actor& actor, std::vector<torch::Tensor>* grads)
     if (!lin) continue;
     check_same(params.at(i), lin->weight);
     check_same(params.at(i + 1), lin->bias);
-    Layer layer{lin->weight.t().unsqueeze(0), lin->bias.view({1, 1, -1}), {}, {}};
-    if (grads) layer.gw = (*grads)[i].t().unsqueeze(0), layer.gb = (*grads)[i + 1].view({1, 1, -1});
+    Layer layer;
+    std::tie(layer.w, layer.b) = ActorImpl::as_group(lin->weight, lin->bias);
+    if (grads) std::tie(layer.gw, layer.gb) = ActorImpl::as_group((*grads)[i], (*grads)[i + 1]);
     layers.push_back(layer);
     i += 2;
   }

@@ -42,6 +42,9 @@ struct ActorImpl : torch::nn::Module {
             double log_std_max);
   // Mean and std of the pre-tanh Gaussian.
   std::pair<torch::Tensor, torch::Tensor> forward(const torch::Tensor& obs);
+  // An nn::Linear's weight [out, in] and bias [out] (or tensors shaped like them, such as their
+  // gradients) as a one-net grouped layer: w [1, in, out], b [1, 1, out], views without copies.
+  static std::pair<torch::Tensor, torch::Tensor> as_group(const torch::Tensor& weight, const torch::Tensor& bias);
   torch::nn::Sequential trunk{nullptr};
   double log_std_min, log_std_max;
 };
