@@ -15,6 +15,7 @@
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
+#include "first_conv_kernel.h"
 
 namespace erlvlm::reward {
 namespace fs = std::filesystem;
@@ -66,8 +67,11 @@ torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // Every layer channels-last, conv1 included (image_input() writes that layout directly):
   // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
   // time of the convolution itself.
-  auto h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
-  h = conv2(h).relu_();
+  return forward_from_first(conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_());
+}
+
+torch::Tensor ImageRewardNetImpl::forward_from_first(const torch::Tensor& first) {
+  auto h = conv2(first).relu_();
   h = conv3(h).relu_();
   h = conv4(h).relu_();
   return torch::tanh(head(h.flatten(1))).squeeze(1);
@@ -146,6 +150,7 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
         const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
         auto part = input_buffer_.slice(0, lo, hi);
         image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype);
+        if (bf16) return bf16_image_rewards(part, out, start + lo);
         for (int64_t m = 0; m < size(); ++m)
           out[m].slice(0, start + lo, start + hi).copy_(members[m].forward(part));
       });
@@ -158,7 +163,11 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       // Images go through the reused buffer: fresh pages cost more than the conversion here.
       if (images) image_input(frames, nullptr, start, end - start, input_buffer_, true, dtype);
       auto x = images ? input_buffer_ : frames.slice(0, start, end).to(torch::kFloat32);
-      for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members[m].forward(x));
+      if (bf16) {
+        bf16_image_rewards(x, out, start);
+      } else {
+        for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members[m].forward(x));
+      }
       if (one_core) set_omp_threads(before);
     }
   }
@@ -169,7 +178,10 @@ void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
     throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (this one would emulate it, slower than fp32)");
   bf16_ = on;
-  if (!on) bf16_members_.clear(), bf16_params_.clear(), float_params_.clear(), bf16_copied_from_.clear();
+  if (!on) {
+    bf16_members_.clear(), bf16_nets_.clear(), bf16_params_.clear(), float_params_.clear();
+    bf16_copied_from_.clear(), first_conv_.reset();
+  }
 }
 
 std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
@@ -182,13 +194,16 @@ std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
       ImageRewardNet net(spec_.image_size);
       for (auto& p : net->parameters()) p.set_requires_grad(false), bf16_params_.push_back(p);
       bf16_members_.emplace_back(net);
+      bf16_nets_.push_back(net);
     }
+    first_conv_ = std::make_shared<kernels::FirstConvBf16>();
     gen.set_state(rng_state);
     float_params_ = parameters();  // the same order, member by member
     bf16_copied_from_.assign(float_params_.size(), {nullptr, -1});
   }
   // Called for every step's reward: only the parameters that changed are converted.
   torch::NoGradGuard no_grad;
+  bool changed = false;
   for (size_t i = 0; i < float_params_.size(); ++i) {
     const auto& param = float_params_[i];
     const std::pair<const void*, int64_t> from{param.data_ptr(), param._version()};
@@ -196,8 +211,41 @@ std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
     auto value = param.detach().to(torch::kBFloat16);
     bf16_params_[i].set_data(value.dim() == 4 ? value.contiguous(torch::MemoryFormat::ChannelsLast) : value);
     bf16_copied_from_[i] = from;
+    changed = true;
+  }
+  if (changed || first_conv_->members() == 0) {
+    std::vector<torch::Tensor> kept;  // float NCHW copies, alive while packed
+    std::vector<const float*> weights, biases;
+    for (const auto& m : modules_) {
+      const auto& conv1 = std::dynamic_pointer_cast<ImageRewardNetImpl>(m)->conv1;
+      kept.push_back(conv1->weight.detach().contiguous());
+      kept.push_back(conv1->bias.detach().contiguous());
+      weights.push_back(kept[kept.size() - 2].data_ptr<float>());
+      biases.push_back(kept.back().data_ptr<float>());
+    }
+    const auto& shape = bf16_nets_[0]->conv1->options;
+    first_conv_->pack(weights, biases, shape.in_channels(), (*shape.kernel_size())[0], (*shape.stride())[0]);
   }
   return bf16_members_;
+}
+
+void RewardEnsemble::bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column) {
+  // conv1 of every member by hand (first_conv_kernel.h), the other layers with oneDNN.
+  const int64_t n = images.size(0), height = first_conv_->output_size(images.size(2)),
+                width = first_conv_->output_size(images.size(3));
+  if (!images.is_contiguous(torch::MemoryFormat::ChannelsLast) || images.size(1) != 3)
+    throw Error("internal: bf16 reward input must be channels-last RGB");
+  std::vector<torch::Tensor> first(size());
+  std::vector<uint16_t*> first_bits(size());
+  for (int64_t m = 0; m < size(); ++m) {
+    first[m] = torch::empty({n, kernels::FirstConvBf16::kFilters, height, width},
+                            torch::TensorOptions(torch::kBFloat16).memory_format(torch::MemoryFormat::ChannelsLast));
+    first_bits[m] = reinterpret_cast<uint16_t*>(first[m].data_ptr<at::BFloat16>());
+  }
+  first_conv_->run(reinterpret_cast<const uint16_t*>(images.data_ptr<at::BFloat16>()), n, images.size(2),
+                   images.size(3), first_bits.data());
+  for (int64_t m = 0; m < size(); ++m)
+    out[m].slice(0, column, column + n).copy_(bf16_nets_[m]->forward_from_first(first[m]));
 }
 
 torch::Tensor RewardEnsemble::mean_rewards(const torch::Tensor& frames, int64_t batch) {
@@ -264,13 +312,6 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
 }
 
 namespace {
-// float -> bfloat16 bits, rounded to nearest even (as c10::BFloat16; inputs here are finite).
-inline uint16_t bf16_bits(float f) {
-  uint32_t u;
-  std::memcpy(&u, &f, sizeof u);
-  return static_cast<uint16_t>((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
-}
-
 // One image's three colour planes (uint8, `pixels` each) -> interleaved pixels in [0, 1] (the
 // channels-last layout), float into `f32` or bfloat16 into `bf16` (the other null). Compiled
 // for several x86 levels and picked at load time: the AVX-512 version is ~2x the baseline's
@@ -291,9 +332,9 @@ void planes_to_pixels(const uint8_t* __restrict red, const uint8_t* __restrict g
     return;
   }
   for (int64_t p = 0; p < pixels; ++p) {
-    bf16[3 * p] = bf16_bits(static_cast<float>(red[p]) * kScale);
-    bf16[3 * p + 1] = bf16_bits(static_cast<float>(green[p]) * kScale);
-    bf16[3 * p + 2] = bf16_bits(static_cast<float>(blue[p]) * kScale);
+    bf16[3 * p] = kernels::bf16_bits(static_cast<float>(red[p]) * kScale);
+    bf16[3 * p + 1] = kernels::bf16_bits(static_cast<float>(green[p]) * kScale);
+    bf16[3 * p + 2] = kernels::bf16_bits(static_cast<float>(blue[p]) * kScale);
   }
 }
 }  // namespace

@@ -105,19 +105,24 @@ TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
     auto a = f32.mean(0) - f32.mean(), b = bf16.mean(0) - bf16.mean();
     EXPECT_GT((a * b).sum().item<double>() / (a.norm() * b.norm()).item<double>(), 0.999);
   }
-  // An optimiser-like in-place change of the float weights reaches the bf16 copy.
-  auto before = ens.all_member_rewards(images);
-  {
-    torch::NoGradGuard g;
-    for (auto& p : ens.parameters())
-      if (p.dim() == 1 && p.size(0) == 1) p.add_(0.5);  // the heads' biases
+  // Optimiser-like in-place changes of the float weights reach the bf16 copy while it is on:
+  // the heads' biases, and conv1's filters (computed by hand in bf16, packed apart from the copy).
+  for (std::string change : {"head bias", "conv1"}) {
+    ens.set_inference_bf16(true);
+    auto before = ens.all_member_rewards(images);
+    {
+      torch::NoGradGuard g;
+      for (auto& p : ens.parameters()) {
+        if (change == "head bias" && p.dim() == 1 && p.size(0) == 1) p.add_(0.5);
+        if (change == "conv1" && p.dim() == 4 && p.size(1) == 3) p.mul_(-1.0);
+      }
+    }
+    auto bf16_after = ens.all_member_rewards(images);
+    ens.set_inference_bf16(false);  // drops the copy: the float reference
+    auto f32_after = ens.all_member_rewards(images);
+    EXPECT_GT((bf16_after - before).abs().mean().item<double>(), 0.02) << change;
+    EXPECT_LT((bf16_after - f32_after).abs().max().item<double>(), 0.03) << change;
   }
-  ens.set_inference_bf16(false);
-  auto f32_after = ens.all_member_rewards(images);
-  ens.set_inference_bf16(true);
-  auto bf16_after = ens.all_member_rewards(images);
-  EXPECT_GT((bf16_after - before).abs().mean().item<double>(), 0.05);
-  EXPECT_LT((bf16_after - f32_after).abs().max().item<double>(), 0.03);
 }
 
 TEST(RewardEnsemble, Bf16InferenceDrawsNoRandomNumbers) {

@@ -14,10 +14,16 @@
 #include "erlvlm/reward/config.h"
 
 namespace erlvlm::reward {
+namespace kernels {
+class FirstConvBf16;
+}
 
 struct ImageRewardNetImpl : torch::nn::Module {
   explicit ImageRewardNetImpl(int64_t image_size);
   torch::Tensor forward(const torch::Tensor& images);  // [B,3,S,S] float in [0,1] -> [B]
+  // The layers after conv1, from conv1's output after its ReLU (bf16 inference computes conv1
+  // by hand).
+  torch::Tensor forward_from_first(const torch::Tensor& first);
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr};
   torch::nn::Linear head{nullptr};
 };
@@ -51,9 +57,10 @@ class RewardEnsemble {
   torch::Tensor all_member_rewards(const torch::Tensor& frames, int64_t batch = 256);
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
-  // Inference of the image CNN in bfloat16 (weights, activations; oneDNN accumulates in
-  // float): 1.45-1.76x the float speed here (AVX512-BF16), rewards within 3e-3 of float, mean
-  // 5e-4 (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float:
+  // Inference of the image CNN in bfloat16 (weights, activations; sums in float; conv1 by hand,
+  // the other layers on oneDNN): ~2x the float speed at batch 256 here (AVX512-BF16), 1.4x at
+  // batch 1; rewards within 3e-3 of float, mean 5e-4 (reward_infer_precision;
+  // tests/reward/ensemble_test.cc measures it). Training stays float:
   // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
   // Throws where the CPU has no native bf16 (oneDNN would emulate it, slower than float).
   void set_inference_bf16(bool on);
@@ -76,7 +83,14 @@ class RewardEnsemble {
   std::vector<torch::nn::AnyModule> bf16_members_;
   std::vector<torch::Tensor> bf16_params_, float_params_;  // their parameters, in one order
   std::vector<std::pair<const void*, int64_t>> bf16_copied_from_;
+  // The image nets of bf16_members_, and all their conv1 filters packed for the hand-written
+  // first convolution (repacked whenever a float parameter changes).
+  std::vector<ImageRewardNet> bf16_nets_;
+  std::shared_ptr<kernels::FirstConvBf16> first_conv_;
   std::vector<torch::nn::AnyModule>& inference_members();
+  // Every member's rewards of bf16 images [n,3,S,S] (channels-last) into columns
+  // [column, column + n) of out [E, N]; on the calling thread's OpenMP threads.
+  void bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column);
 };
 
 // The image CNN's input: the frames of rows [first, first + count) of `images` (uint8
