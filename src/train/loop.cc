@@ -100,6 +100,14 @@ void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& ov
   write_file_atomic(path.string(), kept);
 }
 
+// A CSV cell: 6 significant digits, empty for NaN.
+std::string csv_number(double v) {
+  if (std::isnan(v)) return std::string();
+  char b[32];
+  std::snprintf(b, sizeof b, "%.6g", v);
+  return std::string(b);
+}
+
 // Runs f and adds its wall time to `seconds`.
 template <typename F>
 void timed(double& seconds, F&& f) {
@@ -208,6 +216,7 @@ class Loop {
   json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
   void fit_reward();
   void relabel();
+  void feedback_round();
   void write_metrics_row(const EvalResult& eval);
   void save_checkpoint();
   void load_checkpoint(const fs::path& dir);
@@ -215,6 +224,7 @@ class Loop {
   void check_resume_config();
   std::unique_ptr<teacher::Teacher> session_teacher();
   std::string metrics_header() const;
+  static std::string sessions_header();
 
   Config config_;
   TrainOptions options_;
@@ -238,7 +248,7 @@ class Loop {
 
   // Counters (checkpointed).
   int64_t step_ = 0, episode_ = 0, sessions_ = 0, queries_spent_ = 0, queries_failed_ = 0;
-  int64_t truth_total_ = 0, truth_correct_ = 0, metric_rows_ = 0, next_save_ = 0, budget_used_ = 0;
+  int64_t truth_total_ = 0, truth_correct_ = 0, metric_rows_ = 0, session_rows_ = 0, next_save_ = 0, budget_used_ = 0;
   std::vector<int64_t> class_counts_;
   std::map<std::string, int64_t> failures_;
   double reward_acc_ = NAN, wall_before_ = 0;
@@ -637,15 +647,33 @@ std::string Loop::metrics_header() const {
   return h;
 }
 
+std::string Loop::sessions_header() {
+  return "step,ratings,fit_passes,fit_s,relabel_frames,relabel_s,session_s,reward_acc\n";
+}
+
+// One feedback round of Algorithm 1: a session, a fit on the whole dataset, the relabelling of
+// the whole buffer. With a learned reward its costs go to sessions.csv, a row per round (the
+// fit's segment-passes are ratings x fit_passes).
+void Loop::feedback_round() {
+  const PhaseSeconds before = phase_s_;
+  if (learned()) {
+    timed(phase_s_.session, [&] { preferences() ? preference_session() : rating_session(); });
+    timed(phase_s_.fit, [&] { fit_reward(); });
+  }
+  timed(phase_s_.relabel, [&] { relabel(); });
+  if (!learned()) return;
+  std::string row = std::to_string(step_) + "," + std::to_string(rated_labels_.size()) + "," +
+                    std::to_string(fit_passes_) + "," + csv_number(phase_s_.fit - before.fit) + "," +
+                    std::to_string(buffer_->size()) + "," + csv_number(phase_s_.relabel - before.relabel) + "," +
+                    csv_number(phase_s_.session - before.session) + "," + csv_number(reward_acc_) + "\n";
+  append_text(dir_ / "sessions.csv", row);
+  ++session_rows_;
+}
+
 void Loop::write_metrics_row(const EvalResult& ev) {
   const double wall = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  auto num = [](double v) {
-    if (std::isnan(v)) return std::string();
-    char b[32];
-    std::snprintf(b, sizeof b, "%.6g", v);
-    return std::string(b);
-  };
+  const auto num = csv_number;
   std::string row = std::to_string(step_) + "," + std::to_string(episode_) + ",";
   const double ne = static_cast<double>(row_episodes_);
   row += num(row_episodes_ && learned() ? row_learned_ / ne : NAN) + "," + num(row_episodes_ ? row_true_ / ne : NAN) +
@@ -697,6 +725,7 @@ void Loop::save_checkpoint() {
   j["truth_total"] = truth_total_;
   j["truth_correct"] = truth_correct_;
   j["metric_rows"] = metric_rows_;
+  j["session_rows"] = session_rows_;
   j["next_save"] = next_save_;
   j["class_counts"] = class_counts_;
   j["failures"] = failures_;
@@ -770,6 +799,7 @@ void Loop::load_checkpoint(const fs::path& dir) {
   truth_total_ = j["truth_total"];
   truth_correct_ = j["truth_correct"];
   metric_rows_ = j["metric_rows"];
+  session_rows_ = j.value("session_rows", int64_t{0});  // older checkpoints: no sessions.csv
   next_save_ = j["next_save"];
   class_counts_ = j["class_counts"].get<std::vector<int64_t>>();
   failures_ = j["failures"].get<std::map<std::string, int64_t>>();
@@ -802,6 +832,7 @@ void Loop::start_fresh_run_dir() {
   info.task_description = config_.get_string("task_description");
   reward::write_dataset_info(dir_.string(), info);
   write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
+  if (learned()) write_file_atomic((dir_ / "sessions.csv").string(), sessions_header());
   write_file_atomic((dir_ / "ratings.jsonl").string(), "");
   if (preferences()) write_file_atomic((dir_ / "preferences.jsonl").string(), "");
   const int64_t frame_bytes = store_frames_ ? 3 * image_size_ * image_size_ : 0;
@@ -850,6 +881,10 @@ TrainResult Loop::run() {
     const char* file = preferences() ? "preferences.jsonl" : "ratings.jsonl";
     truncate_lines(dir_ / file, static_cast<int64_t>(rated_labels_.size()), dir_ / "after_checkpoint.jsonl");
     if (!fs::exists(dir_ / "metrics.csv")) write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
+    if (learned()) {
+      truncate_lines(dir_ / "sessions.csv", session_rows_ + 1, {});
+      if (!fs::exists(dir_ / "sessions.csv")) write_file_atomic((dir_ / "sessions.csv").string(), sessions_header());
+    }
     // The config may differ in a whitelisted key (e.g. num_train_steps): record the new one.
     config_.save((dir_ / "config.yaml").string());
   } else {
@@ -906,21 +941,12 @@ TrainResult Loop::run() {
       agent_->act(obs.data(), act.data(), true);
     }
 
-    auto session = [&] { timed(phase_s_.session, [&] { preferences() ? preference_session() : rating_session(); }); };
     if (step_ == first_feedback) {
-      if (learned()) {
-        session();
-        timed(phase_s_.fit, [&] { fit_reward(); });
-      }
-      timed(phase_s_.relabel, [&] { relabel(); });
+      feedback_round();
       agent_->reset_critic();
       for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) agent_->update(*buffer_, step_);
     } else if (step_ > first_feedback) {
-      if (learned() && (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback) {
-        session();
-        timed(phase_s_.fit, [&] { fit_reward(); });
-        timed(phase_s_.relabel, [&] { relabel(); });
-      }
+      if (learned() && (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback) feedback_round();
       agent_->update(*buffer_, step_);
     } else if (step_ > seed_steps) {
       agent_->update_state_entropy(*buffer_, step_, knn_k);

@@ -62,11 +62,12 @@ std::vector<std::string> split(const std::string& s) {
   return out;
 }
 
-// metrics.csv without the wall-clock columns (wall_s, steps_per_s and the phase seconds).
-std::vector<std::string> metrics_without_time(const fs::path& dir) {
+// metrics.csv (or sessions.csv) without the wall-clock columns (wall_s, steps_per_s and the
+// phase seconds).
+std::vector<std::string> metrics_without_time(const fs::path& dir, const std::string& file = "metrics.csv") {
   std::vector<std::string> out;
   std::vector<bool> is_time;
-  for (auto& l : lines_of(dir / "metrics.csv")) {
+  for (auto& l : lines_of(dir / file)) {
     auto cells = split(l);
     if (is_time.empty())
       for (auto& name : cells) is_time.push_back(name == "steps_per_s" || name.size() > 2 && name.substr(name.size() - 2) == "_s");
@@ -115,6 +116,7 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
   if (method == "env-reward") {
     EXPECT_EQ(queries, 0);
     EXPECT_EQ(ratings, 0);
+    EXPECT_FALSE(fs::exists(dir / "sessions.csv"));
     return;
   }
   EXPECT_EQ(queries, 24);  // sessions at 120, 180, 240 (10 + 10 + 4), then the budget is spent
@@ -134,6 +136,28 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
     phases += std::stod(col(p));
   }
   EXPECT_LT(phases, std::stod(col("wall_s")));
+  // sessions.csv: a row per feedback round, with its dataset, fit and relabelling; the rounds'
+  // seconds add up to the run's.
+  auto session_rows = lines_of(dir / "sessions.csv");
+  ASSERT_EQ(session_rows.size(), 4u);
+  auto session_header = split(session_rows[0]);
+  double fit_s = 0, relabel_s = 0;
+  const std::vector<std::string> steps = {"120", "180", "240"}, counts = {"10", "20", "24"};
+  for (size_t i = 1; i < session_rows.size(); ++i) {
+    auto cells = split(session_rows[i]);
+    ASSERT_EQ(cells.size() + (session_rows[i].back() == ',' ? 1 : 0), session_header.size()) << session_rows[i];
+    auto cell = [&](const std::string& name) {
+      return cells[std::find(session_header.begin(), session_header.end(), name) - session_header.begin()];
+    };
+    EXPECT_EQ(cell("step"), steps[i - 1]);
+    if (method != "rl-vlm-f") EXPECT_EQ(cell("ratings"), counts[i - 1]);
+    EXPECT_EQ(cell("relabel_frames"), cell("step"));  // the whole buffer: one transition a step so far
+    fit_s += std::stod(cell("fit_s"));
+    relabel_s += std::stod(cell("relabel_s"));
+    if (method != "rl-vlm-f") EXPECT_GE(std::stol(cell("fit_passes")), 1);
+  }
+  EXPECT_NEAR(fit_s, std::stod(col("fit_s")), 1e-3 * std::stod(col("fit_s")) + 1e-4);
+  EXPECT_NEAR(relabel_s, std::stod(col("relabel_s")), 1e-3 * std::stod(col("relabel_s")) + 1e-4);
   long sum = 0;
   for (size_t i = 0; i < header.size(); ++i)
     if (header[i].rfind("rated_", 0) == 0 || header[i].rfind("pref_", 0) == 0) sum += std::stol(last[i]);
@@ -326,6 +350,7 @@ TEST(Train, KilledRunResumesWithoutAskingAgain) {
   // The step counter and every RNG stream were restored: the resumed run is the uninterrupted one.
   EXPECT_EQ(resumed_ratings, lines_of(whole / "ratings.jsonl"));
   EXPECT_EQ(metrics_without_time(killed), metrics_without_time(whole));
+  EXPECT_EQ(metrics_without_time(killed, "sessions.csv"), metrics_without_time(whole, "sessions.csv"));
 }
 
 std::string erlvlm_binary() { return std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm"; }
