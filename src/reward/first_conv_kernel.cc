@@ -19,8 +19,7 @@ struct Geometry {
   int64_t pixel_step;    // elements from one output pixel's input window to the next
   int64_t kernel;        // kernel rows
   int64_t full_pairs;    // whole input pairs per kernel row
-  bool half_pair;        // a last, single input per kernel row
-  int64_t row_pairs;     // full_pairs + half_pair
+  int64_t row_pairs;     // full_pairs, plus a half pair (a last, single input) for odd rows
   int64_t members;       // members in the weight layout
 };
 
@@ -122,8 +121,7 @@ void FirstConvBf16::run(const uint16_t* images, int64_t n, int64_t height, int64
   if (members_ == 0) throw Error("internal: first convolution not packed");
   if (output_size(height) < 1 || output_size(width) < 1) throw Error("internal: image smaller than the first kernel");
   const int64_t row_inputs = kernel_ * channels_;
-  const Geometry g{width * channels_, stride_ * channels_, kernel_, row_inputs / 2, row_inputs % 2 == 1,
-                   (row_inputs + 1) / 2, members_};
+  const Geometry g{width * channels_, stride_ * channels_, kernel_, row_inputs / 2, (row_inputs + 1) / 2, members_};
   for (int64_t m0 = 0; m0 < members_; m0 += kGroup) {
     const int64_t group = std::min(kGroup, members_ - m0);
     auto rows = group == 3 ? conv_rows<3> : group == 2 ? conv_rows<2> : conv_rows<1>;

@@ -89,7 +89,8 @@ class RewardEnsemble {
   std::shared_ptr<kernels::FirstConvBf16> first_conv_;
   std::vector<torch::nn::AnyModule>& inference_members();
   // Every member's rewards of bf16 images [n,3,S,S] (channels-last) into columns
-  // [column, column + n) of out [E, N]; on the calling thread's OpenMP threads.
+  // [column, column + n) of out [E, N]: conv1 on the calling thread, the other layers on its
+  // OpenMP threads.
   void bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column);
 };
 
