@@ -214,7 +214,7 @@ class Loop {
   bool count_answer(const Answer& a);
   // Writes a segment's frames as images/<row>_<tag><h>.png and into dest[row]; the paths.
   json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
-  void fit_reward();
+  int64_t fit_reward();  // the passes it ran (0: nothing to learn from yet)
   void relabel();
   void feedback_round();
   void write_metrics_row(const EvalResult& eval);
@@ -494,13 +494,14 @@ void Loop::preference_session() {
   ++sessions_;
 }
 
-void Loop::fit_reward() {
+int64_t Loop::fit_reward() {
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
-  if (m == 0) return;
+  if (m == 0) return 0;
   reward::FitSettings fs_ = reward::fit_settings_from(config_);
   fs_.seed = seed_ * 7 + 5 + static_cast<uint64_t>(sessions_) * 104729;
   reward::RewardTrainer trainer(*ensemble_, fs_);
   optimizer_from_bytes(trainer.optimizer(), reward_opt_);
+  int64_t passes = 0;
   if (preferences()) {
     int usable = 0;
     for (auto p : rated_labels_) usable += p >= 0;
@@ -509,7 +510,7 @@ void Loop::fit_reward() {
       for (int64_t pass = 0; pass < fs_.max_passes; ++pass) {
         auto stats = trainer.train_preference_pass(a, b, rated_labels_);
         reward_acc_ = stats.accuracy;
-        fit_passes_ = pass + 1;
+        fit_passes_ = passes = pass + 1;
         if (stats.accuracy > fs_.acc_stop && pass > fs_.least_passes) break;
       }
     }
@@ -520,9 +521,10 @@ void Loop::fit_reward() {
     data.num_classes = num_classes_;
     auto summary = trainer.fit(data);
     reward_acc_ = summary.last().accuracy;
-    fit_passes_ = static_cast<int64_t>(summary.passes.size());
+    fit_passes_ = passes = static_cast<int64_t>(summary.passes.size());
   }
   reward_opt_ = optimizer_bytes(trainer.optimizer());
+  return passes;
 }
 
 void Loop::relabel() {
@@ -656,14 +658,15 @@ std::string Loop::sessions_header() {
 // fit's segment-passes are ratings x fit_passes).
 void Loop::feedback_round() {
   const PhaseSeconds before = phase_s_;
+  int64_t passes = 0;
   if (learned()) {
     timed(phase_s_.session, [&] { preferences() ? preference_session() : rating_session(); });
-    timed(phase_s_.fit, [&] { fit_reward(); });
+    timed(phase_s_.fit, [&] { passes = fit_reward(); });
   }
   timed(phase_s_.relabel, [&] { relabel(); });
   if (!learned()) return;
   std::string row = std::to_string(step_) + "," + std::to_string(rated_labels_.size()) + "," +
-                    std::to_string(fit_passes_) + "," + csv_number(phase_s_.fit - before.fit) + "," +
+                    std::to_string(passes) + "," + csv_number(phase_s_.fit - before.fit) + "," +
                     std::to_string(buffer_->size()) + "," + csv_number(phase_s_.relabel - before.relabel) + "," +
                     csv_number(phase_s_.session - before.session) + "," + csv_number(reward_acc_) + "\n";
   append_text(dir_ / "sessions.csv", row);

@@ -155,6 +155,8 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
     fit_s += std::stod(cell("fit_s"));
     relabel_s += std::stod(cell("relabel_s"));
     if (method != "rl-vlm-f") EXPECT_GE(std::stol(cell("fit_passes")), 1);
+    // Only unsure preferences so far: nothing to fit, and the row says so.
+    if (method == "rl-vlm-f" && col("pref_unsure") == col("ratings")) EXPECT_EQ(cell("fit_passes"), "0");
   }
   EXPECT_NEAR(fit_s, std::stod(col("fit_s")), 1e-3 * std::stod(col("fit_s")) + 1e-4);
   EXPECT_NEAR(relabel_s, std::stod(col("relabel_s")), 1e-3 * std::stod(col("relabel_s")) + 1e-4);
