@@ -17,6 +17,9 @@ if(CCACHE_PROGRAM)
 endif()
 
 find_package(Threads REQUIRED)
+# libtorch runs on OpenMP (libgomp); at::parallel_for in our own code is parallel only when it
+# is compiled with OpenMP too: without it the header falls back to a serial loop.
+find_package(OpenMP REQUIRED)
 find_package(nlohmann_json REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(fmt REQUIRED)
