@@ -74,37 +74,43 @@ struct GroupedLinearFunction : torch::autograd::Function<GroupedLinearFunction> 
 
 }  // namespace
 
+Matrix matrix_of(const torch::Tensor& m) {
+  check_float_matrix(m, "a matrix");
+  auto op = operand_of(m);
+  if (!op) throw Error("sgemm: a matrix must be a row- or column-major view");
+  return {m.data_ptr<float>(), m.size(0), m.size(1), op->ld, op->transposed};
+}
+
+void sgemm(const Matrix& a, const Matrix& b, const Matrix& c, float alpha, float beta) {
+  const int64_t m = a.rows, k = a.cols, n = b.cols;
+  if (b.rows != k || c.rows != m || c.cols != n)
+    throw Error("sgemm: shapes [" + std::to_string(m) + "," + std::to_string(k) + "] . [" +
+                std::to_string(b.rows) + "," + std::to_string(n) + "] -> [" + std::to_string(c.rows) + "," +
+                std::to_string(c.cols) + "] do not match");
+  if (m == 0 || n == 0) return;
+  if (c.column_major) {  // c^T = b^T a^T, and c^T is row-major
+    sgemm(b.t(), a.t(), c.t(), alpha, beta);
+    return;
+  }
+  if (k == 0) {  // no product: c = beta c (beta 0 overwrites, as in BLAS)
+    for (int64_t i = 0; i < m; ++i)
+      for (int64_t j = 0; j < n; ++j) c.data[i * c.ld + j] = beta == 0.0f ? 0.0f : beta * c.data[i * c.ld + j];
+    return;
+  }
+  const auto status = dnnl_sgemm(a.column_major ? 'T' : 'N', b.column_major ? 'T' : 'N', m, n, k, alpha, a.data,
+                                 a.ld, b.data, b.ld, beta, c.data, c.ld);
+  if (status != dnnl_success) throw Error("sgemm: oneDNN failed with status " + std::to_string(status));
+}
+
 void sgemm(const torch::Tensor& a, const torch::Tensor& b, torch::Tensor& c, float alpha, float beta) {
   check_float_matrix(a, "a");
   check_float_matrix(b, "b");
   check_float_matrix(c, "c");
-  const int64_t m = a.size(0), k = a.size(1), n = b.size(1);
-  if (b.size(0) != k || c.size(0) != m || c.size(1) != n)
-    throw Error("sgemm: shapes [" + std::to_string(m) + "," + std::to_string(k) + "] . [" +
-                std::to_string(b.size(0)) + "," + std::to_string(n) + "] -> [" +
-                std::to_string(c.size(0)) + "," + std::to_string(c.size(1)) + "] do not match");
-  if (m == 0 || n == 0) return;
-  if (k == 0) {
-    c.mul_(beta);
-    return;
-  }
-  auto out = operand_of(c);
-  if (!out) throw Error("sgemm: the output must be a row- or column-major view");
-  if (out->transposed) {  // c^T = b^T a^T, and c^T is row-major
-    auto ct = c.t();
-    sgemm(b.t(), a.t(), ct, alpha, beta);
-    return;
-  }
-  auto lhs = operand_of(a);
-  auto rhs = operand_of(b);
-  const auto a_mem = lhs ? a : a.contiguous();
-  const auto b_mem = rhs ? b : b.contiguous();
-  if (!lhs) lhs = Operand{false, k};
-  if (!rhs) rhs = Operand{false, n};
-  const auto status = dnnl_sgemm(lhs->transposed ? 'T' : 'N', rhs->transposed ? 'T' : 'N', m, n, k, alpha,
-                                 a_mem.data_ptr<float>(), lhs->ld, b_mem.data_ptr<float>(), rhs->ld, beta,
-                                 c.data_ptr<float>(), out->ld);
-  if (status != dnnl_success) throw Error("sgemm: oneDNN failed with status " + std::to_string(status));
+  if (!operand_of(c)) throw Error("sgemm: the output must be a row- or column-major view");
+  // Operands in neither layout are copied.
+  const auto a_mem = operand_of(a) ? a : a.contiguous();
+  const auto b_mem = operand_of(b) ? b : b.contiguous();
+  sgemm(matrix_of(a_mem), matrix_of(b_mem), matrix_of(c), alpha, beta);
 }
 
 torch::Tensor grouped_linear(const torch::Tensor& x, const torch::Tensor& w, const torch::Tensor& b) {

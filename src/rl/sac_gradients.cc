@@ -15,29 +15,68 @@
 namespace erlvlm::rl {
 namespace {
 
-// Scratch slots (SacGradients::buffer). Each layer's output has its own slot; the backward
-// pass alternates between two delta slots per network.
+// Scratch slots (SacGradients::buffer): one per layer output and per layer delta.
+constexpr size_t kMaxLayers = 16;
 enum Slot : size_t {
   kCriticInput,
   kOnes,
   kCriticOutputGrad,
   kActorOutputGrad,
   kActionGrad,
-  kCriticDelta,                      // + 0, 1
-  kActorDelta = kCriticDelta + 2,    // + 0, 1
-  kCriticOutput = kActorDelta + 2,   // + layer
-  kActorOutput = kCriticOutput + 16  // + layer
+  kCriticDelta,                               // + layer
+  kActorDelta = kCriticDelta + kMaxLayers,    // + layer
+  kCriticOutput = kActorDelta + kMaxLayers,   // + layer
+  kActorOutput = kCriticOutput + kMaxLayers,  // + layer
 };
-constexpr size_t kMaxLayers = 16;
 
-// One dense layer of G nets side by side, as views: w [G, in, out], b [G, 1, out], and the
-// same views of its gradient buffers (undefined when no gradient is wanted).
+// The update is a sequence of phases, each split into kTasks independent tasks: the twin
+// critic's two nets, or halves of the one actor's batch rows or of its layers' columns. The
+// tasks run on the OpenMP threads, each task's products on its own thread (oneDNN's sgemm is
+// single-threaded inside a parallel region). When the two cores split every product instead,
+// about a quarter of their time went to waiting at each product's end (perf: 27% of samples
+// in libgomp); as tasks the update takes 8.2 ms on two threads against 10.2-10.4 (bench_rl,
+// the binaries alternating). The split is fixed, not taken from the thread count, so an
+// update computes the same numbers on one thread or two.
+constexpr int64_t kTasks = 2;
+
+template <class Task>
+void run_tasks(const Task& task) {
+  at::parallel_for(0, kTasks, 1, [&](int64_t lo, int64_t hi) {
+    for (int64_t t = lo; t < hi; ++t) task(t);
+  });
+}
+
+// The pieces of a phase over `nets` nets that task `task` computes: (net, part of parts), with
+// each net cut into parts so that there are at least kTasks pieces.
+template <class Piece>
+void for_each_piece(int64_t task, int64_t nets, const Piece& piece) {
+  const int64_t parts = std::max<int64_t>(1, kTasks / nets);
+  for (int64_t k = task; k < nets * parts; k += kTasks) piece(k / parts, k % parts, parts);
+}
+
+// Where part `part` of `parts` of n items begins.
+int64_t share(int64_t n, int64_t part, int64_t parts) { return n * part / parts; }
+
+// One dense layer of G nets side by side: per net its weight [in, out], bias [1, out], and
+// the same for its gradient buffers (empty when no gradient is wanted).
 struct Layer {
-  torch::Tensor w, b, gw, gb;
+  int64_t nets = 0, in = 0, out = 0;
+  std::vector<Matrix> w, b, gw, gb;
 };
 
 void check_layers(const std::vector<Layer>& layers) {
   if (layers.empty() || layers.size() > kMaxLayers) throw Error("SAC: a network needs 1-16 layers");
+}
+
+// w [G, in, out], b [G, 1, out] and gradient views like them (undefined: none) as a Layer.
+Layer layer_of(const torch::Tensor& w, const torch::Tensor& b, const torch::Tensor& gw, const torch::Tensor& gb) {
+  Layer layer{w.size(0), w.size(1), w.size(2), {}, {}, {}, {}};
+  for (int64_t g = 0; g < layer.nets; ++g) {
+    layer.w.push_back(matrix_of(w[g]));
+    layer.b.push_back(matrix_of(b[g]));
+    if (gw.defined()) layer.gw.push_back(matrix_of(gw[g])), layer.gb.push_back(matrix_of(gb[g]));
+  }
+  return layer;
 }
 
 // Gradient buffers like the parameters (contiguous), kept while the shapes hold.
@@ -61,9 +100,8 @@ std::vector<Layer> critic_layers(TwinCritic& critic, std::vector<torch::Tensor>*
   for (size_t l = 0; l < critic->weights.size(); ++l) {
     check_same(params.at(2 * l), critic->weights[l]);
     check_same(params.at(2 * l + 1), critic->biases[l]);
-    Layer layer{critic->weights[l], critic->biases[l], {}, {}};
-    if (grads) layer.gw = (*grads)[2 * l], layer.gb = (*grads)[2 * l + 1];
-    layers.push_back(layer);
+    layers.push_back(layer_of(critic->weights[l], critic->biases[l], grads ? (*grads)[2 * l] : torch::Tensor(),
+                              grads ? (*grads)[2 * l + 1] : torch::Tensor()));
   }
   check_layers(layers);
   return layers;
@@ -80,89 +118,94 @@ std::vector<Layer> actor_layers(Actor& actor, std::vector<torch::Tensor>* grads)
     if (!lin) continue;
     check_same(params.at(i), lin->weight);
     check_same(params.at(i + 1), lin->bias);
-    Layer layer;
-    std::tie(layer.w, layer.b) = ActorImpl::as_group(lin->weight, lin->bias);
-    if (grads) std::tie(layer.gw, layer.gb) = ActorImpl::as_group((*grads)[i], (*grads)[i + 1]);
-    layers.push_back(layer);
+    const auto [w, b] = ActorImpl::as_group(lin->weight, lin->bias);
+    torch::Tensor gw, gb;
+    if (grads) std::tie(gw, gb) = ActorImpl::as_group((*grads)[i], (*grads)[i + 1]);
+    layers.push_back(layer_of(w, b, gw, gb));
     i += 2;
   }
   check_layers(layers);
   return layers;
 }
 
-// y = y + b per row of each net, then ReLU for hidden layers. y [G, B, out], b [G, 1, out].
-void add_bias(torch::Tensor& y, const torch::Tensor& b, bool relu) {
-  const int64_t batch = y.size(1), out = y.size(2);
-  const auto bias = b.contiguous();
-  float* yp = y.data_ptr<float>();
-  const float* bp = bias.data_ptr<float>();
-  for (int64_t g = 0; g < y.size(0); ++g) {
-    at::parallel_for(0, batch, 64, [&](int64_t lo, int64_t hi) {
-      kernels::add_bias_rows(yp + (g * batch + lo) * out, bp + g * out, hi - lo, out, relu);
-    });
-  }
-}
-
-// ReLU's backward: the gradient survives where the layer's output is positive.
-void relu_mask(torch::Tensor& grad, const torch::Tensor& output) {
-  float* g = grad.data_ptr<float>();
-  const float* h = output.data_ptr<float>();
-  at::parallel_for(0, grad.numel(), 16384,
-                   [&](int64_t lo, int64_t hi) { kernels::relu_mask(g + lo, h + lo, hi - lo); });
-}
+// Net g's rows of a [G, B, width] contiguous buffer.
+Matrix net_rows(const torch::Tensor& t, int64_t g) { return matrix_of(t[g]); }
 
 // log sqrt(2 pi), and softplus as torch computes it (linear above 20).
 const float kLogSqrt2Pi = static_cast<float>(0.5 * std::log(2 * M_PI));
 float softplus(float x) { return x > 20.0f ? x : std::log1p(std::exp(x)); }
 
-// Forward through G nets on pass.input [B, in]; pass.outputs[l] gets layer l's output.
-void forward(const std::vector<Layer>& layers, SacGradients::Pass& pass,
-             const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t slot) {
-  const int64_t batch = pass.input.size(0);
+using Buffer = std::function<torch::Tensor(size_t, at::IntArrayRef)>;
+
+// Forward through G nets on pass.input [B, in]; pass.outputs[l] gets layer l's output
+// [G, B, out] (after ReLU for hidden layers). Each piece runs its rows of one net through
+// every layer, then `rows_done(r0, r1)` when given.
+void forward(const std::vector<Layer>& layers, SacGradients::Pass& pass, const Buffer& buffer, size_t slot,
+             const std::function<void(int64_t, int64_t)>& rows_done = {}) {
+  const int64_t batch = pass.input.size(0), nets = layers[0].nets;
   pass.outputs.resize(layers.size());
+  std::vector<std::vector<Matrix>> outputs(layers.size());
   for (size_t l = 0; l < layers.size(); ++l) {
-    const int64_t groups = layers[l].w.size(0);
-    auto y = buffer(slot + l, {groups, batch, layers[l].w.size(2)});
-    for (int64_t g = 0; g < groups; ++g) {
-      auto yg = y[g];
-      sgemm(l == 0 ? pass.input : pass.outputs[l - 1][g], layers[l].w[g], yg);
-    }
-    add_bias(y, layers[l].b, l + 1 < layers.size());
-    pass.outputs[l] = y;
+    pass.outputs[l] = buffer(slot + l, {nets, batch, layers[l].out});
+    for (int64_t g = 0; g < nets; ++g) outputs[l].push_back(net_rows(pass.outputs[l], g));
   }
+  const Matrix input = matrix_of(pass.input);
+  run_tasks([&](int64_t task) {
+    for_each_piece(task, nets, [&](int64_t g, int64_t part, int64_t parts) {
+      const int64_t r0 = share(batch, part, parts), r1 = share(batch, part + 1, parts);
+      for (size_t l = 0; l < layers.size(); ++l) {
+        const Matrix y = outputs[l][g].row_range(r0, r1);
+        sgemm((l == 0 ? input : outputs[l - 1][g]).row_range(r0, r1), layers[l].w[g], y);
+        kernels::add_bias_rows(y.data, layers[l].b[g].data, y.rows, y.cols, l + 1 < layers.size());
+      }
+      if (rows_done) rows_done(r0, r1);
+    });
+  });
 }
 
-// Backward from d loss / d output (dy [G, B, out]): weight and bias gradients into the
-// layers' gradient views when `weight_grads`, and when `input_grad` is given, the gradient
-// of the shared input's columns [c0, c1) summed over the G nets.
-void backward(const std::vector<Layer>& layers, const SacGradients::Pass& pass, torch::Tensor dy,
-              bool weight_grads, torch::Tensor* input_grad, int64_t c0, int64_t c1,
-              const std::function<torch::Tensor(size_t, at::IntArrayRef)>& buffer, size_t delta_slot) {
-  const int64_t batch = pass.input.size(0);
-  const auto ones = buffer(kOnes, {1, batch});
-  auto delta = dy;
+// Backward from d loss / d output (dy [G, B, out]), a layer at a time: each piece computes
+// its columns of the layer's weight and bias gradients (when `weight_grads`) and its rows of
+// the delta below; below the first layer, when `input_grad` [G, B, c1 - c0] is given, each
+// net's gradient of the shared input's columns [c0, c1) (the caller sums over the nets).
+void backward(const std::vector<Layer>& layers, const SacGradients::Pass& pass, const torch::Tensor& dy,
+              bool weight_grads, const torch::Tensor* input_grad, int64_t c0, int64_t c1, const Buffer& buffer,
+              size_t delta_slot) {
+  const int64_t batch = pass.input.size(0), nets = layers[0].nets;
+  const Matrix ones = matrix_of(buffer(kOnes, {1, batch}));
+  // deltas[l][g]: d loss / d (layer l's output before its ReLU) of net g.
+  std::vector<std::vector<Matrix>> deltas(layers.size()), outputs(layers.size());
+  std::vector<Matrix> input_grads;
+  for (size_t l = 0; l < layers.size(); ++l) {
+    const auto delta = l + 1 == layers.size() ? dy : buffer(delta_slot + l, {nets, batch, layers[l].out});
+    for (int64_t g = 0; g < nets; ++g) {
+      deltas[l].push_back(net_rows(delta, g));
+      outputs[l].push_back(net_rows(pass.outputs[l], g));
+    }
+  }
+  if (input_grad)
+    for (int64_t g = 0; g < nets; ++g) input_grads.push_back(net_rows(*input_grad, g));
+  const Matrix input = matrix_of(pass.input);
   for (size_t l = layers.size(); l-- > 0;) {
     const Layer& layer = layers[l];
-    const int64_t groups = layer.w.size(0);
-    if (weight_grads) {
-      for (int64_t g = 0; g < groups; ++g) {
-        auto gw = layer.gw[g], gb = layer.gb[g];
-        sgemm((l == 0 ? pass.input : pass.outputs[l - 1][g]).t(), delta[g], gw);
-        sgemm(ones, delta[g], gb);
-      }
-    }
-    if (l > 0) {
-      auto prev = buffer(delta_slot + l % 2, {groups, batch, layer.w.size(1)});
-      for (int64_t g = 0; g < groups; ++g) {
-        auto pg = prev[g];
-        sgemm(delta[g], layer.w[g].t(), pg);
-      }
-      relu_mask(prev, pass.outputs[l - 1]);
-      delta = prev;
-    } else if (input_grad) {
-      for (int64_t g = 0; g < groups; ++g)
-        sgemm(delta[g], layer.w[g].slice(0, c0, c1).t(), *input_grad, 1.0f, g == 0 ? 0.0f : 1.0f);
-    }
+    run_tasks([&](int64_t task) {
+      for_each_piece(task, nets, [&](int64_t g, int64_t part, int64_t parts) {
+        const Matrix& delta = deltas[l][g];
+        if (weight_grads) {
+          const int64_t o0 = share(layer.out, part, parts), o1 = share(layer.out, part + 1, parts);
+          const Matrix below = l == 0 ? input : outputs[l - 1][g];
+          sgemm(below.t(), delta.col_range(o0, o1), layer.gw[g].col_range(o0, o1));
+          sgemm(ones, delta.col_range(o0, o1), layer.gb[g].col_range(o0, o1));
+        }
+        const int64_t r0 = share(batch, part, parts), r1 = share(batch, part + 1, parts);
+        if (l > 0) {
+          const Matrix prev = deltas[l - 1][g].row_range(r0, r1);
+          sgemm(delta.row_range(r0, r1), layer.w[g].t(), prev);
+          kernels::relu_mask(prev.data, outputs[l - 1][g].row_range(r0, r1).data, prev.rows * prev.cols);
+        } else if (input_grad) {
+          sgemm(delta.row_range(r0, r1), layer.w[g].row_range(c0, c1).t(), input_grads[g].row_range(r0, r1));
+        }
+      });
+    });
   }
 }
 
@@ -181,10 +224,7 @@ torch::Tensor SacGradients::buffer(size_t slot, at::IntArrayRef sizes) {
 void SacGradients::sample_policy(Actor& actor, const torch::Tensor& obs, Pass& pass) {
   auto buf = [this](size_t s, at::IntArrayRef sizes) { return buffer(s, sizes); };
   const auto layers = actor_layers(actor, nullptr);
-  pass.input = obs.contiguous();
-  forward(layers, pass, buf, kActorOutput);
-  const auto out = pass.outputs.back()[0];  // [B, 2A]: mean | log-std head
-  const int64_t batch = out.size(0), dims = out.size(1) / 2;
+  const int64_t batch = obs.size(0), dims = layers.back().out / 2;  // mean | log-std head
   noise_ = torch::randn({batch, dims});  // torch's generator, as torch::randn_like(mu) would draw
   if (!action_.defined() || action_.size(0) != batch || action_.size(1) != dims) {
     action_ = torch::empty({batch, dims});
@@ -193,29 +233,33 @@ void SacGradients::sample_policy(Actor& actor, const torch::Tensor& obs, Pass& p
     log_prob_ = torch::empty({batch});
   }
   const float lo = static_cast<float>(actor->log_std_min), hi = static_cast<float>(actor->log_std_max);
-  const float* o = out.data_ptr<float>();
   const float* n = noise_.data_ptr<float>();
   float *a = action_.data_ptr<float>(), *t = tanh_s_.data_ptr<float>(), *sd = std_.data_ptr<float>();
   float* lp = log_prob_.data_ptr<float>();
   const float log2 = std::log(2.0f);
-  for (int64_t b = 0; b < batch; ++b) {
-    float sum = 0;
-    for (int64_t j = 0; j < dims; ++j) {
-      const int64_t i = b * dims + j;
-      const float mu = o[b * 2 * dims + j], s = o[b * 2 * dims + dims + j];
-      t[i] = std::tanh(s);
-      // log std squashed into [min, max] (PEBBLE's DiagGaussianActor), reparameterised draw.
-      const float log_std = lo + 0.5f * (hi - lo) * (t[i] + 1.0f);
-      sd[i] = std::exp(log_std);
-      const float pre = mu + n[i] * sd[i];
-      a[i] = std::tanh(pre);
-      // log N(pre; mu, std) minus the tanh change of variables log(1 - tanh(pre)^2).
-      const float z = (pre - mu) * std::exp(-log_std);
-      const float correction = 2.0f * (log2 - pre - softplus(-2.0f * pre));
-      sum += (-0.5f * z * z - log_std - kLogSqrt2Pi) - correction;
+  pass.input = obs.contiguous();
+  // The head on each task's rows as soon as the trunk has them.
+  forward(layers, pass, buf, kActorOutput, [&](int64_t r0, int64_t r1) {
+    const float* o = pass.outputs.back().data_ptr<float>();
+    for (int64_t b = r0; b < r1; ++b) {
+      float sum = 0;
+      for (int64_t j = 0; j < dims; ++j) {
+        const int64_t i = b * dims + j;
+        const float mu = o[b * 2 * dims + j], s = o[b * 2 * dims + dims + j];
+        t[i] = std::tanh(s);
+        // log std squashed into [min, max] (PEBBLE's DiagGaussianActor), reparameterised draw.
+        const float log_std = lo + 0.5f * (hi - lo) * (t[i] + 1.0f);
+        sd[i] = std::exp(log_std);
+        const float pre = mu + n[i] * sd[i];
+        a[i] = std::tanh(pre);
+        // log N(pre; mu, std) minus the tanh change of variables log(1 - tanh(pre)^2).
+        const float z = (pre - mu) * std::exp(-log_std);
+        const float correction = 2.0f * (log2 - pre - softplus(-2.0f * pre));
+        sum += (-0.5f * z * z - log_std - kLogSqrt2Pi) - correction;
+      }
+      lp[b] = sum;
     }
-    lp[b] = sum;
-  }
+  });
 }
 
 double SacGradients::critic_loss(Actor& actor, TwinCritic& critic, TwinCritic& target,
@@ -301,8 +345,10 @@ SacGradients::ActorLoss SacGradients::actor_loss(Actor& actor, TwinCritic& criti
     result.loss = loss / n;
     result.mean_log_prob = lp_sum / n;
   }
-  auto action_grad = buffer(kActionGrad, {n, act_dim});
-  backward(critic_net, critic_pass_, dq, false, &action_grad, obs_dim, obs_dim + act_dim, buf, kCriticDelta);
+  // Each Q net's gradient of the action, then their sum.
+  const auto net_action_grads = buffer(kActionGrad, {2, n, act_dim});
+  backward(critic_net, critic_pass_, dq, false, &net_action_grads, obs_dim, obs_dim + act_dim, buf, kCriticDelta);
+  const auto action_grad = net_action_grads[0] + net_action_grads[1];
 
   // Through the policy head: action = tanh(pre), pre = mu + noise std, log std = lo + (hi -
   // lo) (tanh(s) + 1) / 2. d log pi / d pre = 2 tanh(pre) (the change of variables; the
@@ -329,7 +375,28 @@ SacGradients::ActorLoss SacGradients::actor_loss(Actor& actor, TwinCritic& criti
   return result;
 }
 
-void adam_step(torch::optim::Adam& optimizer, const std::vector<torch::Tensor>& grads) {
+namespace {
+
+// adam_step in two halves: the constructor checks the gradients and advances the optimiser's
+// state (step counts, bias corrections); apply() then updates a share of every parameter's
+// elements, so one step can be spread over the tasks.
+class AdamStep {
+ public:
+  AdamStep(torch::optim::Adam& optimizer, const std::vector<torch::Tensor>& grads);
+  // Elements [n part / parts, n (part + 1) / parts) of each parameter.
+  void apply(int64_t part, int64_t parts) const;
+
+ private:
+  struct Param {
+    float *w, *m, *v;
+    const float* g;
+    int64_t n;
+    kernels::AdamScalars scalars;
+  };
+  std::vector<Param> params_;
+};
+
+AdamStep::AdamStep(torch::optim::Adam& optimizer, const std::vector<torch::Tensor>& grads) {
   auto& group = optimizer.param_groups().at(0);
   const auto& options = static_cast<const torch::optim::AdamOptions&>(group.options());
   if (options.weight_decay() != 0 || options.amsgrad())
@@ -361,10 +428,24 @@ void adam_step(torch::optim::Adam& optimizer, const std::vector<torch::Tensor>& 
                               static_cast<float>(beta2),          static_cast<float>(1 - beta2),
                               static_cast<float>(std::sqrt(correction2)), static_cast<float>(options.eps()),
                               static_cast<float>(options.lr() / correction1)};
-    // One thread: the pass is bound by memory, and splitting it cost more than it saved.
-    kernels::adam(p.data_ptr<float>(), state.exp_avg().data_ptr<float>(), state.exp_avg_sq().data_ptr<float>(),
-               grad.data_ptr<float>(), p.numel(), scalars);
+    params_.push_back({p.data_ptr<float>(), state.exp_avg().data_ptr<float>(), state.exp_avg_sq().data_ptr<float>(),
+                       grad.data_ptr<float>(), p.numel(), scalars});
   }
+}
+
+void AdamStep::apply(int64_t part, int64_t parts) const {
+  for (const auto& p : params_) {
+    const int64_t lo = share(p.n, part, parts), hi = share(p.n, part + 1, parts);
+    kernels::adam(p.w + lo, p.m + lo, p.v + lo, p.g + lo, hi - lo, p.scalars);
+  }
+}
+
+}  // namespace
+
+void adam_step(torch::optim::Adam& optimizer, const std::vector<torch::Tensor>& grads) {
+  const AdamStep step(optimizer, grads);
+  // Elementwise, so any split gives the same numbers; one region for all the parameters.
+  run_tasks([&](int64_t task) { step.apply(task, kTasks); });
 }
 
 }  // namespace erlvlm::rl

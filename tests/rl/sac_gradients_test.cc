@@ -110,6 +110,27 @@ TEST(SacGradients, ActorGradientsMatchAutogradAndLeaveTheCriticAlone) {
     expect_close(gradients.actor_grads()[i], params[i].grad(), "actor parameter " + std::to_string(i));
 }
 
+// The update is split into a fixed number of tasks, whatever the thread count, so an agent
+// trained on one thread and one trained on two hold the same parameters bit for bit.
+TEST(SacGradients, UpdatesGiveTheSameNumbersOnOneThreadOrTwo) {
+  Fixture f;
+  std::vector<std::vector<torch::Tensor>> params;
+  for (int threads : {1, 2}) {
+    torch::set_num_threads(threads);
+    SacAgent agent(39, 4, SacSettings{}, 7);  // seeds torch's generator too: the same noise
+    for (int64_t step = 1; step <= 6; ++step) agent.update(f.buffer, step);
+    std::vector<torch::Tensor> p;
+    for (const auto& t : agent.actor()->parameters()) p.push_back(t.detach().clone());
+    for (const auto& t : agent.critic()->parameters()) p.push_back(t.detach().clone());
+    for (const auto& t : agent.critic_target()->parameters()) p.push_back(t.detach().clone());
+    params.push_back(p);
+  }
+  torch::set_num_threads(2);
+  ASSERT_EQ(params[0].size(), params[1].size());
+  for (size_t i = 0; i < params[0].size(); ++i)
+    EXPECT_TRUE(torch::equal(params[0][i], params[1][i])) << "parameter " << i << " differs";
+}
+
 // Three steps on random gradients give torch::optim::Adam's parameters; its state, saved
 // after fused steps, loads into torch's Adam, which then continues alike.
 TEST(SacGradients, AdamStepIsTorchAdamAndSharesItsState) {

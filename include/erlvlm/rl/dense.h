@@ -23,4 +23,26 @@ torch::Tensor grouped_linear(const torch::Tensor& x, const torch::Tensor& w, con
 void sgemm(const torch::Tensor& a, const torch::Tensor& b, torch::Tensor& c, float alpha = 1.0f,
            float beta = 0.0f);
 
+// A float matrix in memory as sgemm reads it: element (i, j) at data[i * ld + j] (row-major)
+// or data[j * ld + i] (column-major). Views of rows, columns and the transpose are pointer
+// arithmetic, so code running on several threads takes its share without tensor operations.
+struct Matrix {
+  float* data = nullptr;
+  int64_t rows = 0, cols = 0, ld = 0;
+  bool column_major = false;
+
+  Matrix t() const { return {data, cols, rows, ld, !column_major}; }
+  Matrix row_range(int64_t r0, int64_t r1) const {
+    return {data + (column_major ? r0 : r0 * ld), r1 - r0, cols, ld, column_major};
+  }
+  Matrix col_range(int64_t c0, int64_t c1) const { return t().row_range(c0, c1).t(); }
+};
+
+// A 2-D float32 CPU tensor that is row- or column-major as a Matrix (throws otherwise).
+Matrix matrix_of(const torch::Tensor& m);
+
+// c = alpha a . b + beta c on oneDNN's sgemm, on the calling thread's OpenMP team (one
+// thread inside a parallel region).
+void sgemm(const Matrix& a, const Matrix& b, const Matrix& c, float alpha = 1.0f, float beta = 0.0f);
+
 }  // namespace erlvlm::rl
