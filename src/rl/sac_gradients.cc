@@ -60,7 +60,7 @@ int64_t share(int64_t n, int64_t part, int64_t parts) { return n * part / parts;
 // One dense layer of G nets side by side: per net its weight [in, out], bias [1, out], and
 // the same for its gradient buffers (empty when no gradient is wanted).
 struct Layer {
-  int64_t nets = 0, in = 0, out = 0;
+  int64_t nets = 0, out = 0;
   std::vector<Matrix> w, b, gw, gb;
 };
 
@@ -70,7 +70,7 @@ void check_layers(const std::vector<Layer>& layers) {
 
 // w [G, in, out], b [G, 1, out] and gradient views like them (undefined: none) as a Layer.
 Layer layer_of(const torch::Tensor& w, const torch::Tensor& b, const torch::Tensor& gw, const torch::Tensor& gb) {
-  Layer layer{w.size(0), w.size(1), w.size(2), {}, {}, {}, {}};
+  Layer layer{w.size(0), w.size(2), {}, {}, {}, {}};
   for (int64_t g = 0; g < layer.nets; ++g) {
     layer.w.push_back(matrix_of(w[g]));
     layer.b.push_back(matrix_of(b[g]));

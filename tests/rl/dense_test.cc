@@ -1,6 +1,10 @@
 #include "erlvlm/rl/dense.h"
 
+#include <ATen/Parallel.h>
 #include <gtest/gtest.h>
+
+#include <mutex>
+#include <set>
 
 #include "erlvlm/core/error.h"
 
@@ -92,4 +96,38 @@ TEST(GroupedLinear, RejectsMismatchedShapes) {
                erlvlm::Error);
   EXPECT_THROW(grouped_linear(torch::zeros({2, 4, 5}), torch::zeros({2, 5, 6}), torch::zeros({2, 6})),
                erlvlm::Error);
+}
+
+// The pointer form the SAC update's tasks use: a product on row and column ranges of any
+// layout writes exactly its block of the output and matches torch on the same slices.
+TEST(Sgemm, MatrixRangesOfEitherLayoutMatchTorchAndWriteOnlyTheirBlock) {
+  torch::manual_seed(1);
+  for (int layout = 0; layout < 8; ++layout) {
+    auto a = matrix(7, 6, layout & 1), b = matrix(6, 9, layout & 2), c = matrix(8, 10, layout & 4);
+    const auto before = c.clone();
+    sgemm(matrix_of(a).row_range(2, 5).t().row_range(1, 4).t(),  // a[2:5, 1:4]
+          matrix_of(b).row_range(1, 4).col_range(3, 8),           // b[1:4, 3:8]
+          matrix_of(c).row_range(4, 7).col_range(2, 7), 1.0f, 0.0f);
+    const auto want = torch::mm(a.slice(0, 2, 5).slice(1, 1, 4), b.slice(0, 1, 4).slice(1, 3, 8));
+    EXPECT_TRUE(torch::allclose(c.slice(0, 4, 7).slice(1, 2, 7), want, 1e-5, 1e-5)) << "layout " << layout;
+    auto outside = torch::ones({8, 10}, torch::kBool);
+    outside.slice(0, 4, 7).slice(1, 2, 7).fill_(false);
+    EXPECT_TRUE(torch::equal(c.masked_select(outside), before.masked_select(outside))) << "layout " << layout;
+  }
+}
+
+// ATen's at::parallel_for is a plain loop in code compiled without OpenMP: the build must
+// compile the project with it, or the SAC update's tasks and the relabelling's decoding run on
+// one core.
+TEST(OpenMp, ParallelForInTheProjectsCodeRunsOnTwoThreads) {
+  const int before = at::get_num_threads();
+  at::set_num_threads(2);
+  std::set<int> threads;
+  std::mutex mutex;
+  at::parallel_for(0, 2, 1, [&](int64_t, int64_t) {
+    std::lock_guard<std::mutex> lock(mutex);
+    threads.insert(at::get_thread_num());
+  });
+  at::set_num_threads(before);
+  EXPECT_EQ(threads.size(), 2u);
 }
