@@ -1,10 +1,12 @@
 #include "erlvlm/rl/sac.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/rl/dense.h"
 #include "erlvlm/rl/sac_gradients.h"
+#include "vector_kernels.h"
 
 namespace erlvlm::rl {
 namespace {
@@ -112,7 +114,6 @@ SacAgent::SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& s, ui
   actor_opt_ = adam(actor_->parameters());
   alpha_opt_ = adam({log_alpha_});
   reset_critic();
-  obs_buffer_ = torch::empty({1, obs_dim});
   gradients_ = std::make_unique<SacGradients>();
 }
 
@@ -131,22 +132,39 @@ void SacAgent::reset_critic() {
 double SacAgent::alpha() const { return std::exp(log_alpha_.item<double>()); }
 
 void SacAgent::act(const float* obs, float* action, bool sample) {
+  // The same function as ActorImpl::forward, in plain loops: through torch's operators the
+  // batch-1 forward cost ~0.5 ms a step (per-operator overhead) for 0.14M multiply-adds.
   c10::InferenceMode guard;
-  std::memcpy(obs_buffer_.data_ptr<float>(), obs, sizeof(float) * obs_dim_);
-  auto [mu, log_std] = actor_->forward(obs_buffer_);
-  torch::Tensor a;
-  if (sample) {
-    // Our own stream (not torch's global generator), so runs reproduce from the seed.
-    std::normal_distribution<float> normal;
-    auto noise = torch::empty_like(mu);
-    float* n = noise.data_ptr<float>();
-    for (int64_t i = 0; i < noise.numel(); ++i) n[i] = normal(rng_);
-    a = torch::tanh(mu + noise * log_std.exp());
-  } else {
-    a = torch::tanh(mu);
+  const float* x = obs;
+  std::vector<float>* out = &act_scratch_[0];
+  int64_t in = obs_dim_;
+  const auto layers = actor_->trunk->children();
+  size_t linear = 0, n_linear = 0;
+  for (const auto& m : layers) n_linear += m->as<torch::nn::Linear>() != nullptr;
+  for (const auto& m : layers) {
+    auto* lin = m->as<torch::nn::Linear>();
+    if (!lin) continue;  // the ReLUs are fused into linear_vector
+    const int64_t width = lin->weight.size(0);
+    out->resize(width);
+    ++linear;
+    kernels::linear_vector(out->data(), lin->weight.data_ptr<float>(), lin->bias.data_ptr<float>(), x, width, in,
+                           linear < n_linear);
+    x = out->data();
+    in = width;
+    out = out == &act_scratch_[0] ? &act_scratch_[1] : &act_scratch_[0];
   }
-  a = a.clamp(-1.0, 1.0).contiguous();
-  std::memcpy(action, a.data_ptr<float>(), sizeof(float) * action_dim_);
+  // x: [mu, raw log std]; log std squashed into [min, max] as in ActorImpl::forward.
+  const ActorImpl& a = *actor_;
+  std::normal_distribution<float> normal;  // our own stream (not torch's), so runs reproduce
+  for (int64_t i = 0; i < action_dim_; ++i) {
+    float u = x[i];
+    if (sample) {
+      const float log_std = static_cast<float>(a.log_std_min + 0.5 * (a.log_std_max - a.log_std_min) *
+                                                                   (std::tanh(x[action_dim_ + i]) + 1));
+      u += normal(rng_) * std::exp(log_std);
+    }
+    action[i] = std::clamp(std::tanh(u), -1.0f, 1.0f);
+  }
 }
 
 SacStats SacAgent::update_from(const TransitionBatch& b, const torch::Tensor& reward, int64_t step) {

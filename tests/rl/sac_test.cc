@@ -96,6 +96,28 @@ TEST(Sac, StateEntropyUpdateRunsAndResetCriticKeepsTheActor) {
   EXPECT_EQ(before[0], after[0]);
 }
 
+// act() computes the policy in its own loops: it must give the actor's function, the mean when
+// evaluating and tanh(mu + noise * std) with the agent's own noise stream when exploring.
+TEST(Sac, ActionsAreTheActorsPolicy) {
+  SacSettings s;  // the paper's 3 x 256
+  SacAgent agent(39, 4, s, 11);
+  torch::manual_seed(5);
+  auto obs = torch::randn({1, 39}) * 3;
+  const auto [mu, log_std] = agent.actor()->forward(obs);
+  float a[4];
+  agent.act(obs.data_ptr<float>(), a, false);
+  for (int i = 0; i < 4; ++i) EXPECT_NEAR(a[i], std::tanh(mu[0][i].item<float>()), 2e-6) << i;
+
+  std::mt19937_64 noise_rng = agent.rng();
+  std::normal_distribution<float> normal;
+  agent.act(obs.data_ptr<float>(), a, true);
+  for (int i = 0; i < 4; ++i) {
+    const float u = mu[0][i].item<float>() + normal(noise_rng) * std::exp(log_std[0][i].item<float>());
+    EXPECT_NEAR(a[i], std::tanh(u), 2e-5) << i;
+  }
+  EXPECT_EQ(noise_rng, agent.rng());  // one draw per action dimension, no more
+}
+
 TEST(Sac, CheckpointRoundTripGivesTheSamePolicy) {
   SacSettings s;
   s.hidden = 16;

@@ -97,7 +97,7 @@ class SacAgent {
   std::unique_ptr<torch::optim::Adam> actor_opt_, critic_opt_, alpha_opt_;
   std::mt19937_64 rng_;
   RunningStd entropy_stats_;
-  torch::Tensor obs_buffer_;
+  std::vector<float> act_scratch_[2];  // act()'s layer outputs, reused
   std::unique_ptr<SacGradients> gradients_;  // the update's buffers (sac_gradients.h)
 };
 
