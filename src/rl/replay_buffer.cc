@@ -20,6 +20,19 @@ ReplayBuffer::ReplayBuffer(int64_t capacity, int64_t obs_dim, int64_t action_dim
 
 void ReplayBuffer::add(const float* obs, const float* action, float reward, const float* next_obs,
                        bool done, bool done_no_max) {
+  if (pending_ > 0) throw Error("internal: replay buffer add() while transitions wait for their rewards");
+  write(obs, action, reward, next_obs, done, done_no_max);
+}
+
+void ReplayBuffer::add_pending(const float* obs, const float* action, const float* next_obs, bool done,
+                               bool done_no_max) {
+  if (pending_ + 1 >= capacity_) throw Error("internal: replay buffer full of transitions without rewards");
+  write(obs, action, 0.f, next_obs, done, done_no_max);
+  ++pending_;
+}
+
+void ReplayBuffer::write(const float* obs, const float* action, float reward, const float* next_obs, bool done,
+                         bool done_no_max) {
   const int64_t i = next_;
   std::memcpy(obs_.data_ptr<float>() + i * obs_dim_, obs, sizeof(float) * obs_dim_);
   std::memcpy(next_obs_.data_ptr<float>() + i * obs_dim_, next_obs, sizeof(float) * obs_dim_);
@@ -31,11 +44,23 @@ void ReplayBuffer::add(const float* obs, const float* action, float reward, cons
   if (next_ == 0) full_ = true;
 }
 
+void ReplayBuffer::set_pending_rewards(const float* rewards, int64_t n) {
+  if (n != pending_)
+    throw Error("internal: " + std::to_string(n) + " rewards for " + std::to_string(pending_) + " pending transitions");
+  float* r = reward_.data_ptr<float>();
+  for (int64_t k = 0; k < n; ++k) r[(next_ - n + k + capacity_) % capacity_] = rewards[k];
+  pending_ = 0;
+}
+
 const TransitionBatch& ReplayBuffer::sample(int64_t batch, std::mt19937_64& rng) {
-  if (size() == 0) throw Error("sampling from an empty replay buffer");
+  const int64_t sampleable = size() - pending_;
+  if (sampleable <= 0) throw Error("sampling from a replay buffer with no rewarded transition");
   index_scratch_.resize(batch);
-  std::uniform_int_distribution<int64_t> pick(0, size() - 1);
+  std::uniform_int_distribution<int64_t> pick(0, sampleable - 1);
   for (auto& i : index_scratch_) i = pick(rng);
+  // Once wrapped, the pending (newest) slots sit just before next_: count from the oldest.
+  if (full_ && pending_ > 0)
+    for (auto& i : index_scratch_) i = (next_ + i) % capacity_;
   if (!batch_.index.defined() || batch_.index.size(0) != batch) {
     batch_.index = torch::empty({batch}, torch::kInt64);
     batch_.obs = torch::empty({batch, obs_dim_});
@@ -64,6 +89,7 @@ void ReplayBuffer::relabel(const std::function<torch::Tensor(const torch::Tensor
     auto r = reward_of(slots).reshape({end - start, 1});
     reward_.slice(0, start, end).copy_(r);
   }
+  pending_ = 0;
 }
 
 int64_t ReplayBuffer::bytes() const {
@@ -72,6 +98,7 @@ int64_t ReplayBuffer::bytes() const {
 }
 
 void ReplayBuffer::save(torch::serialize::OutputArchive& a) const {
+  if (pending_ > 0) throw Error("internal: checkpoint of a replay buffer with transitions still without rewards");
   a.write("obs", obs_);
   a.write("next_obs", next_obs_);
   a.write("action", action_);
@@ -94,6 +121,7 @@ void ReplayBuffer::load(torch::serialize::InputArchive& a) {
   a.read("cursor", cursor);
   next_ = cursor[0].item<int64_t>();
   full_ = cursor[1].item<int64_t>() != 0;
+  pending_ = 0;
 }
 
 }  // namespace erlvlm::rl

@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -36,6 +37,11 @@ namespace {
 
 constexpr uint64_t kEpisodeSeedStride = 1000003;
 constexpr uint64_t kEvalSeedOffset = 500000;
+// Learned rewards of new steps are computed this many frames at a time (and at each episode's
+// end): batch-1 inference of the paper's CNN ensemble cost ~1.8 ms a step here, a batch ~0.4 ms
+// a frame. Until then the steps' transitions are not sampled (rl::ReplayBuffer::add_pending):
+// at most this many of the buffer's newest, against >= 10,000 stored when SAC's updates start.
+constexpr int64_t kStepRewardBatch = 100;
 
 std::string rng_text(const std::mt19937_64& rng) {
   std::ostringstream s;
@@ -205,6 +211,10 @@ class Loop {
   void render_slot(int64_t slot, uint8_t* chw);  // from the stored simulator state
   Image image_of(int64_t slot);
   float reward_of_frame(const uint8_t* chw);
+  // Slot in pending_frames_ for the next step's frame; reward_pending_steps() computes the
+  // learned rewards of the pending steps, gives them to the replay buffer, returns their sum.
+  uint8_t* next_pending_frame();
+  double reward_pending_steps();
   teacher::Segment segment_at(int64_t end_slot, std::vector<std::vector<uint8_t>>* pngs);
   std::vector<int64_t> sample_segment_ends(int64_t count);
   void rating_session();
@@ -258,6 +268,7 @@ class Loop {
     double session = 0, fit = 0, relabel = 0, eval = 0;
   } phase_s_;
   double r_shift_ = 0, r_scale_ = 1;  // reward_normalize: r = (raw - shift) * scale
+  torch::Tensor pending_frames_;      // [kStepRewardBatch, 3, S, S] uint8: frames of unrewarded steps
   // Training episodes since the last metrics row.
   int64_t row_episodes_ = 0, row_successes_ = 0;
   double row_learned_ = 0, row_true_ = 0;
@@ -300,6 +311,7 @@ Loop::Loop(const Config& config, const TrainOptions& options)
     ensemble_->set_inference_bf16(config_.get_string("reward_infer_precision") == "bf16");
     const int64_t budget = std::max<int64_t>(1, config_.get_int("max_feedback"));
     rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
+    pending_frames_ = torch::zeros({kStepRewardBatch, 3, image_size_, image_size_}, torch::kUInt8);
     if (preferences()) pref_b_frames_ = torch::zeros_like(rated_frames_);
   }
   if (store_frames_ && config_.get_bool("compress_frames"))
@@ -362,6 +374,21 @@ Image Loop::image_of(int64_t slot) {
 float Loop::reward_of_frame(const uint8_t* chw) {
   auto t = torch::from_blob(const_cast<uint8_t*>(chw), {1, 3, image_size_, image_size_}, torch::kUInt8);
   return ensemble_->mean_rewards(t).item<float>();
+}
+
+uint8_t* Loop::next_pending_frame() {
+  const int64_t n = buffer_->pending();
+  if (n >= kStepRewardBatch) throw Error("internal: step frames pending beyond their batch");
+  return pending_frames_.data_ptr<uint8_t>() + n * pending_frames_[0].numel();
+}
+
+double Loop::reward_pending_steps() {
+  const int64_t n = buffer_->pending();
+  if (n == 0) return 0;
+  auto raw = ensemble_->mean_rewards(pending_frames_.slice(0, 0, n), kStepRewardBatch);
+  auto r = ((raw.to(torch::kFloat64) - r_shift_) * r_scale_).to(torch::kFloat32).contiguous();
+  buffer_->set_pending_rewards(r.data_ptr<float>(), n);
+  return r.sum().item<double>();
 }
 
 std::vector<int64_t> Loop::sample_segment_ends(int64_t count) {
@@ -908,7 +935,7 @@ TrainResult Loop::run() {
   const int64_t act_dim = static_cast<int64_t>(env_->action_space().size());
   std::vector<float> obs(obs_dim), next_obs(obs_dim), act(act_dim);
   std::vector<double> act_d(act_dim);
-  std::vector<uint8_t> chw(3 * image_size_ * image_size_);
+  const size_t frame_bytes = static_cast<size_t>(3 * image_size_ * image_size_);
   std::uniform_real_distribution<float> uniform(-1.0f, 1.0f);
   const double goal = config_.get_double("progress_goal");
 
@@ -944,12 +971,17 @@ TrainResult Loop::run() {
       agent_->act(obs.data(), act.data(), true);
     }
 
+    // A rating session's fit changes the reward model: the steps before it get their rewards
+    // from the model they were taken under.
+    const bool feedback_now = step_ == first_feedback || (step_ > first_feedback && learned() &&
+                                                          (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback);
+    if (feedback_now && learned()) ep_learned += reward_pending_steps();
     if (step_ == first_feedback) {
       feedback_round();
       agent_->reset_critic();
       for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) agent_->update(*buffer_, step_);
     } else if (step_ > first_feedback) {
-      if (learned() && (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback) feedback_round();
+      if (feedback_now) feedback_round();
       agent_->update(*buffer_, step_);
     } else if (step_ > seed_steps) {
       agent_->update_state_entropy(*buffer_, step_, knn_k);
@@ -962,12 +994,11 @@ TrainResult Loop::run() {
     const int64_t slot = buffer_->next_slot();
     if (std::isnan(p_start)) p_start = sr.info.progress;
     const double p = goal != p_start ? std::clamp((sr.info.progress - p_start) / (goal - p_start), 0.0, 1.0) : 0.0;
-    float r = static_cast<float>(sr.reward);
     if (learned()) {
-      uint8_t* dst = store_.frames.defined() ? store_.frames.data_ptr<uint8_t>() + slot * chw.size() : chw.data();
-      image_to_chw(env_->render(), image_size_, dst);
-      if (packed_frames_) packed_frames_->put(slot, dst);
-      r = static_cast<float>((reward_of_frame(dst) - r_shift_) * r_scale_);
+      uint8_t* frame = next_pending_frame();
+      image_to_chw(env_->render(), image_size_, frame);
+      if (store_.frames.defined()) std::memcpy(store_.frames.data_ptr<uint8_t>() + slot * frame_bytes, frame, frame_bytes);
+      if (packed_frames_) packed_frames_->put(slot, frame);
       auto s = env_->state();
       std::copy(s.begin(), s.end(), store_.states.data_ptr<double>() + slot * state_dim_);
     }
@@ -976,8 +1007,13 @@ TrainResult Loop::run() {
     store_.progress.data_ptr<double>()[slot] = p;
     store_.success.data_ptr<uint8_t>()[slot] = sr.info.success;
     store_.true_reward.data_ptr<double>()[slot] = sr.reward;
-    buffer_->add(obs.data(), act.data(), r, next_obs.data(), done, sr.terminated);
-    ep_learned += r;
+    if (learned()) {
+      buffer_->add_pending(obs.data(), act.data(), next_obs.data(), done, sr.terminated);
+      if (done || buffer_->pending() == kStepRewardBatch) ep_learned += reward_pending_steps();
+    } else {
+      buffer_->add(obs.data(), act.data(), static_cast<float>(sr.reward), next_obs.data(), done, sr.terminated);
+      ep_learned += static_cast<float>(sr.reward);
+    }
     ep_true += sr.reward;
     ep_success = ep_success || sr.info.success;
     obs.swap(next_obs);
@@ -1013,6 +1049,7 @@ TrainResult Loop::run() {
       progress.update(step_, status);
     }
   }
+  if (learned()) ep_learned += reward_pending_steps();
   if (episode_open) save_checkpoint();  // a run whose length is not a whole number of episodes
   progress.finish();
   write_expert_curve(dir_ / "expert_reward.csv");

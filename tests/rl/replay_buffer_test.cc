@@ -2,6 +2,10 @@
 
 #include <gtest/gtest.h>
 
+#include <set>
+
+#include "erlvlm/core/error.h"
+
 namespace erlvlm::rl {
 namespace {
 
@@ -52,6 +56,47 @@ TEST(ReplayBuffer, SampleReturnsStoredTransitions) {
   for (int i = 0; i < 32; ++i) {
     EXPECT_LT(b.obs[i][0].item<float>(), 20.f);
     EXPECT_EQ(b.next_obs[i][0].item<float>(), b.obs[i][0].item<float>() + 1);
+  }
+}
+
+// Transitions waiting for their learned reward are never sampled, before and after the buffer
+// has wrapped, and take their rewards in order once given.
+TEST(ReplayBuffer, PendingTransitionsAreNotSampledUntilTheyHaveRewards) {
+  for (const int stored : {20, 87}) {  // 87 into 40 slots: wrapped, the pending ones straddle slot 0
+    ReplayBuffer buf(40, 2, 1);
+    fill(buf, stored - 5);
+    for (int i = stored - 5; i < stored; ++i) {
+      float obs[2] = {static_cast<float>(i), 1.f}, next[2] = {static_cast<float>(i + 1), 1.f}, act[1] = {0.5f};
+      buf.add_pending(obs, act, next, false, false);
+    }
+    EXPECT_EQ(buf.pending(), 5);
+    std::mt19937_64 rng(3);
+    std::set<float> drawn;
+    for (int k = 0; k < 50; ++k) {
+      const auto& b = buf.sample(64, rng);
+      for (int i = 0; i < 64; ++i) drawn.insert(b.obs[i][0].item<float>());
+    }
+    const int oldest = std::max(0, stored - 40);
+    EXPECT_EQ(static_cast<int>(drawn.size()), stored - 5 - oldest) << stored;  // every rewarded one, no other
+    EXPECT_EQ(*drawn.begin(), static_cast<float>(oldest));
+    EXPECT_EQ(*drawn.rbegin(), static_cast<float>(stored - 6));
+    float obs[2] = {0, 0}, act[1] = {0};
+    EXPECT_THROW(buf.add(obs, act, 0.f, obs, false, false), Error);  // pending ones stay the newest
+    EXPECT_THROW(buf.set_pending_rewards(std::vector<float>(4).data(), 4), Error);
+
+    const std::vector<float> rewards{10, 11, 12, 13, 14};
+    buf.set_pending_rewards(rewards.data(), 5);
+    EXPECT_EQ(buf.pending(), 0);
+    const auto all = buf.all_obs().select(1, 0);
+    for (int64_t slot = 0; slot < buf.size(); ++slot) {
+      const float step = all[slot].item<float>(), r = buf.rewards()[slot][0].item<float>();
+      EXPECT_EQ(r, step >= stored - 5 ? 10 + (step - (stored - 5)) : -1.f) << "slot " << slot;
+    }
+    for (int k = 0; k < 50 && drawn.size() < static_cast<size_t>(stored - oldest); ++k) {
+      const auto& b = buf.sample(64, rng);
+      for (int i = 0; i < 64; ++i) drawn.insert(b.obs[i][0].item<float>());
+    }
+    EXPECT_EQ(static_cast<int>(drawn.size()), stored - oldest);  // now sampled too
   }
 }
 
