@@ -26,7 +26,7 @@ void ReplayBuffer::add(const float* obs, const float* action, float reward, cons
 
 void ReplayBuffer::add_pending(const float* obs, const float* action, const float* next_obs, bool done,
                                bool done_no_max) {
-  if (pending_ + 1 >= capacity_) throw Error("internal: replay buffer full of transitions without rewards");
+  if (pending_ >= capacity_) throw Error("internal: replay buffer full of transitions without rewards");
   write(obs, action, 0.f, next_obs, done, done_no_max);
   ++pending_;
 }

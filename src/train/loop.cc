@@ -40,7 +40,8 @@ constexpr uint64_t kEvalSeedOffset = 500000;
 // Learned rewards of new steps are computed this many frames at a time (and at each episode's
 // end): batch-1 inference of the paper's CNN ensemble cost ~1.8 ms a step here, a batch ~0.4 ms
 // a frame. Until then the steps' transitions are not sampled (rl::ReplayBuffer::add_pending):
-// at most this many of the buffer's newest, against >= 10,000 stored when SAC's updates start.
+// at most this many of the buffer's newest, against >= 10,000 stored when SAC's updates start
+// (a buffer under 200 slots, as in short test runs, waits for half its size at most).
 constexpr int64_t kStepRewardBatch = 100;
 
 std::string rng_text(const std::mt19937_64& rng) {
@@ -268,7 +269,8 @@ class Loop {
     double session = 0, fit = 0, relabel = 0, eval = 0;
   } phase_s_;
   double r_shift_ = 0, r_scale_ = 1;  // reward_normalize: r = (raw - shift) * scale
-  torch::Tensor pending_frames_;      // [kStepRewardBatch, 3, S, S] uint8: frames of unrewarded steps
+  torch::Tensor pending_frames_;      // [step_reward_batch_, 3, S, S] uint8: frames of unrewarded steps
+  int64_t step_reward_batch_ = 1;
   // Training episodes since the last metrics row.
   int64_t row_episodes_ = 0, row_successes_ = 0;
   double row_learned_ = 0, row_true_ = 0;
@@ -311,7 +313,8 @@ Loop::Loop(const Config& config, const TrainOptions& options)
     ensemble_->set_inference_bf16(config_.get_string("reward_infer_precision") == "bf16");
     const int64_t budget = std::max<int64_t>(1, config_.get_int("max_feedback"));
     rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
-    pending_frames_ = torch::zeros({kStepRewardBatch, 3, image_size_, image_size_}, torch::kUInt8);
+    step_reward_batch_ = std::clamp<int64_t>(capacity_ / 2, 1, kStepRewardBatch);
+    pending_frames_ = torch::zeros({step_reward_batch_, 3, image_size_, image_size_}, torch::kUInt8);
     if (preferences()) pref_b_frames_ = torch::zeros_like(rated_frames_);
   }
   if (store_frames_ && config_.get_bool("compress_frames"))
@@ -378,14 +381,14 @@ float Loop::reward_of_frame(const uint8_t* chw) {
 
 uint8_t* Loop::next_pending_frame() {
   const int64_t n = buffer_->pending();
-  if (n >= kStepRewardBatch) throw Error("internal: step frames pending beyond their batch");
+  if (n >= step_reward_batch_) throw Error("internal: step frames pending beyond their batch");
   return pending_frames_.data_ptr<uint8_t>() + n * pending_frames_[0].numel();
 }
 
 double Loop::reward_pending_steps() {
   const int64_t n = buffer_->pending();
   if (n == 0) return 0;
-  auto raw = ensemble_->mean_rewards(pending_frames_.slice(0, 0, n), kStepRewardBatch);
+  auto raw = ensemble_->mean_rewards(pending_frames_.slice(0, 0, n), step_reward_batch_);
   auto r = ((raw.to(torch::kFloat64) - r_shift_) * r_scale_).to(torch::kFloat32).contiguous();
   buffer_->set_pending_rewards(r.data_ptr<float>(), n);
   return r.sum().item<double>();
@@ -1009,7 +1012,7 @@ TrainResult Loop::run() {
     store_.true_reward.data_ptr<double>()[slot] = sr.reward;
     if (learned()) {
       buffer_->add_pending(obs.data(), act.data(), next_obs.data(), done, sr.terminated);
-      if (done || buffer_->pending() == kStepRewardBatch) ep_learned += reward_pending_steps();
+      if (done || buffer_->pending() == step_reward_batch_) ep_learned += reward_pending_steps();
     } else {
       buffer_->add(obs.data(), act.data(), static_cast<float>(sr.reward), next_obs.data(), done, sr.terminated);
       ep_learned += static_cast<float>(sr.reward);
