@@ -135,23 +135,23 @@ void SacAgent::act(const float* obs, float* action, bool sample) {
   // The same function as ActorImpl::forward, in plain loops: through torch's operators the
   // batch-1 forward cost ~0.5 ms a step (per-operator overhead) for 0.14M multiply-adds.
   c10::InferenceMode guard;
+  // One pass over the trunk as built (Linear, ReLU, ..., Linear), alternating two buffers.
   const float* x = obs;
-  std::vector<float>* out = &act_scratch_[0];
   int64_t in = obs_dim_;
-  const auto layers = actor_->trunk->children();
-  size_t linear = 0, n_linear = 0;
-  for (const auto& m : layers) n_linear += m->as<torch::nn::Linear>() != nullptr;
-  for (const auto& m : layers) {
-    auto* lin = m->as<torch::nn::Linear>();
-    if (!lin) continue;  // the ReLUs are fused into linear_vector
-    const int64_t width = lin->weight.size(0);
-    out->resize(width);
-    ++linear;
-    kernels::linear_vector(out->data(), lin->weight.data_ptr<float>(), lin->bias.data_ptr<float>(), x, width, in,
-                           linear < n_linear);
-    x = out->data();
-    in = width;
-    out = out == &act_scratch_[0] ? &act_scratch_[1] : &act_scratch_[0];
+  int next = 0;
+  for (const auto& m : actor_->trunk->children()) {
+    if (auto* lin = m->as<torch::nn::Linear>()) {
+      std::vector<float>& y = act_scratch_[next];
+      const int64_t width = lin->weight.size(0);
+      y.resize(width);
+      kernels::linear_vector(y.data(), lin->weight.data_ptr<float>(), lin->bias.data_ptr<float>(), x, width, in);
+      x = y.data();
+      in = width;
+      next = 1 - next;
+    } else {  // ReLU, in place on the last Linear's output (the trunk starts with a Linear)
+      float* h = act_scratch_[1 - next].data();
+      for (int64_t i = 0; i < in; ++i) h[i] = std::max(h[i], 0.0f);
+    }
   }
   // x: [mu, raw log std]; log std squashed into [min, max] as in ActorImpl::forward.
   const ActorImpl& a = *actor_;

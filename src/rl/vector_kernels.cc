@@ -30,7 +30,7 @@ void relu_mask(float* __restrict grad, const float* __restrict output, int64_t n
 
 ERLVLM_VECTOR_CLONES
 void linear_vector(float* __restrict y, const float* __restrict weight, const float* __restrict bias,
-                   const float* __restrict x, int64_t out, int64_t in, bool relu) {
+                   const float* __restrict x, int64_t out, int64_t in) {
   constexpr int64_t kLanes = 16;
   const int64_t whole = in - in % kLanes;
   for (int64_t o = 0; o < out; ++o) {
@@ -41,7 +41,7 @@ void linear_vector(float* __restrict y, const float* __restrict weight, const fl
     float sum = bias[o];
     for (int64_t i = whole; i < in; ++i) sum += w[i] * x[i];
     for (int64_t j = 0; j < kLanes; ++j) sum += acc[j];
-    y[o] = relu ? std::max(sum, 0.0f) : sum;
+    y[o] = sum;
   }
 }
 

@@ -14,11 +14,10 @@ void add_bias_rows(float* y, const float* bias, int64_t rows, int64_t out, bool 
 // ReLU's backward: grad[i] = 0 where output[i] <= 0.
 void relu_mask(float* grad, const float* output, int64_t n);
 
-// One input vector through a linear layer: y = W x + b (then max(y, 0) when relu), W [out, in]
+// One input vector through a linear layer: y = W x + b, W [out, in]
 // row-major as torch::nn::Linear stores it. Sixteen partial sums per dot product, so the
 // compiler vectorises it without reassociating (the policy's batch-1 forward at each step).
-void linear_vector(float* y, const float* weight, const float* bias, const float* x, int64_t out, int64_t in,
-                   bool relu);
+void linear_vector(float* y, const float* weight, const float* bias, const float* x, int64_t out, int64_t in);
 
 struct AdamScalars {
   float beta1, one_minus_beta1, beta2, one_minus_beta2, sqrt_correction2, eps, step_size;
