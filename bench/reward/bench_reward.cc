@@ -1,5 +1,6 @@
-// Reward-model speed: one fit step of a 3-member ensemble at batch 512 on 224x224 images, and
-// inference at batch 1 and 256. Argument: compute threads.
+// Reward-model speed: one fit step of a 3-member ensemble at batch 512 on 224x224 images,
+// inference at batch 1 and 256 (argument: compute threads), and each layer of the bf16
+// inference's hand-written convolutions on one core.
 // ERLVLM_DEFAULT_MALLOC=1 runs with glibc's default allocator settings, for comparison;
 // ERLVLM_NO_BLOCK_CACHE=1 keeps glibc's freed memory (mallopt) but not libtorch's large blocks.
 #include <benchmark/benchmark.h>
@@ -12,6 +13,7 @@
 #include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/trainer.h"
+#include "conv_bf16_kernel.h"
 
 using namespace erlvlm::reward;
 
@@ -75,8 +77,34 @@ void BM_Inference(benchmark::State& state) {
   state.counters["images/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// One layer of the 224 px net's bf16 inference by hand, one image. Args: the layer (1-4); conv1
+// computes the 3 members' filters at once, as inference does.
+void BM_ConvBf16Layer(benchmark::State& state) {
+  if (!erlvlm::cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
+  struct Shape { int64_t channels, filters, kernel, stride, input, banks; };
+  const Shape shapes[] = {{3, 16, 5, 3, 224, 3}, {16, 32, 3, 2, 74, 1}, {32, 64, 3, 2, 36, 1}, {64, 128, 3, 2, 17, 1}};
+  const Shape s = shapes[state.range(0) - 1];
+  torch::manual_seed(2);
+  auto weights = torch::randn({s.banks, s.filters, s.channels, s.kernel, s.kernel}) * 0.05;
+  auto biases = torch::randn({s.banks, s.filters}) * 0.1;
+  std::vector<const float*> w, b;
+  for (int64_t k = 0; k < s.banks; ++k) w.push_back(weights[k].data_ptr<float>()), b.push_back(biases[k].data_ptr<float>());
+  kernels::ConvBf16 conv;
+  conv.pack(w, b, s.filters, s.channels, s.kernel, s.stride);
+  auto image = torch::rand({s.input, s.input, s.channels}).to(torch::kBFloat16);
+  const int64_t side = conv.output_size(s.input);
+  auto out = torch::empty({s.banks, side, side, s.filters}, torch::kBFloat16);
+  std::vector<uint16_t*> outs;
+  for (int64_t k = 0; k < s.banks; ++k) outs.push_back(reinterpret_cast<uint16_t*>(out[k].data_ptr<at::BFloat16>()));
+  const auto* in = reinterpret_cast<const uint16_t*>(image.data_ptr<at::BFloat16>());
+  for (auto _ : state) conv.run(in, 1, s.input, s.input, outs.data());
+  const double flops = 2.0 * s.banks * side * side * s.filters * s.channels * s.kernel * s.kernel;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 }  // namespace
 
+BENCHMARK(BM_ConvBf16Layer)->ArgName("layer")->DenseRange(1, 4)->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_FitStep)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
 BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})
     ->Args({1, 1, 0})->Args({2, 1, 0})->Args({1, 256, 0})->Args({2, 256, 0})

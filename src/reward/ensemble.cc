@@ -15,7 +15,7 @@
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
-#include "first_conv_kernel.h"
+#include "conv_bf16_kernel.h"
 
 namespace erlvlm::reward {
 namespace fs = std::filesystem;
@@ -67,11 +67,8 @@ torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // Every layer channels-last, conv1 included (image_input() writes that layout directly):
   // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
   // time of the convolution itself.
-  return forward_from_first(conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_());
-}
-
-torch::Tensor ImageRewardNetImpl::forward_from_first(const torch::Tensor& first) {
-  auto h = conv2(first).relu_();
+  auto h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
+  h = conv2(h).relu_();
   h = conv3(h).relu_();
   h = conv4(h).relu_();
   return torch::tanh(head(h.flatten(1))).squeeze(1);
@@ -133,7 +130,7 @@ torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor
 torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, int64_t batch) {
   const bool images = frames.scalar_type() == torch::kUInt8;
   const bool bf16 = bf16_ && images && spec_.kind == NetKind::Cnn;
-  auto& members = bf16 ? inference_members() : members_;
+  if (bf16) inference_nets();  // packed before the cores start
   const auto dtype = bf16 ? torch::kBFloat16 : torch::kFloat32;
   c10::InferenceMode guard;
   const int64_t n = frames.size(0);
@@ -152,7 +149,7 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
         image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype);
         if (bf16) return bf16_image_rewards(part, out, start + lo);
         for (int64_t m = 0; m < size(); ++m)
-          out[m].slice(0, start + lo, start + hi).copy_(members[m].forward(part));
+          out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
       });
     } else {
       // A single image runs fastest on one core: 1.45 ms for the 3 members here, against
@@ -166,7 +163,7 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       if (bf16) {
         bf16_image_rewards(x, out, start);
       } else {
-        for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members[m].forward(x));
+        for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
       }
       if (one_core) set_omp_threads(before);
     }
@@ -178,74 +175,51 @@ void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
     throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (this one would emulate it, slower than fp32)");
   bf16_ = on;
-  if (!on) {
-    bf16_members_.clear(), bf16_nets_.clear(), bf16_params_.clear(), float_params_.clear();
-    bf16_copied_from_.clear(), first_conv_.reset();
-  }
+  if (!on) float_params_.clear(), bf16_packed_from_.clear(), bf16_nets_.reset();
 }
 
-std::vector<torch::nn::AnyModule>& RewardEnsemble::inference_members() {
-  if (bf16_members_.empty()) {
-    // Fresh modules draw their (discarded) initial weights from the global generator: put its
-    // state back so that enabling bf16 changes no later random draw.
-    at::Generator gen = at::detail::getDefaultCPUGenerator();
-    const auto rng_state = gen.get_state();
-    for (int64_t m = 0; m < size(); ++m) {
-      ImageRewardNet net(spec_.image_size);
-      for (auto& p : net->parameters()) p.set_requires_grad(false), bf16_params_.push_back(p);
-      bf16_members_.emplace_back(net);
-      bf16_nets_.push_back(net);
-    }
-    first_conv_ = std::make_shared<kernels::FirstConvBf16>();
-    gen.set_state(rng_state);
-    float_params_ = parameters();  // the same order, member by member
-    bf16_copied_from_.assign(float_params_.size(), {nullptr, -1});
+const kernels::ImageNetsBf16& RewardEnsemble::inference_nets() {
+  if (!bf16_nets_) {
+    bf16_nets_ = std::make_shared<kernels::ImageNetsBf16>();
+    float_params_ = parameters();
+    bf16_packed_from_.assign(float_params_.size(), {nullptr, -1});
   }
-  // Called for every step's reward: only the parameters that changed are converted.
-  torch::NoGradGuard no_grad;
+  // Called for every batch of rewards: packed again only when a parameter changed.
   bool changed = false;
   for (size_t i = 0; i < float_params_.size(); ++i) {
-    const auto& param = float_params_[i];
-    const std::pair<const void*, int64_t> from{param.data_ptr(), param._version()};
-    if (bf16_copied_from_[i] == from) continue;
-    auto value = param.detach().to(torch::kBFloat16);
-    bf16_params_[i].set_data(value.dim() == 4 ? value.contiguous(torch::MemoryFormat::ChannelsLast) : value);
-    bf16_copied_from_[i] = from;
-    changed = true;
+    const std::pair<const void*, int64_t> from{float_params_[i].data_ptr(), float_params_[i]._version()};
+    if (bf16_packed_from_[i] != from) changed = true, bf16_packed_from_[i] = from;
   }
-  if (changed || first_conv_->members() == 0) {
-    std::vector<torch::Tensor> kept;  // float NCHW copies, alive while packed
-    std::vector<const float*> weights, biases;
-    for (const auto& m : modules_) {
-      const auto& conv1 = std::dynamic_pointer_cast<ImageRewardNetImpl>(m)->conv1;
-      kept.push_back(conv1->weight.detach().contiguous());
-      kept.push_back(conv1->bias.detach().contiguous());
-      weights.push_back(kept[kept.size() - 2].data_ptr<float>());
-      biases.push_back(kept.back().data_ptr<float>());
+  if (!changed) return *bf16_nets_;
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> kept;  // float, contiguous in torch's layout, alive while packing
+  auto flat = [&](const torch::Tensor& t) {
+    kept.push_back(t.detach().contiguous());
+    return kept.back().data_ptr<float>();
+  };
+  std::vector<kernels::ImageNetsBf16::Member> members;
+  for (const auto& module : modules_) {
+    const auto& net = *std::dynamic_pointer_cast<ImageRewardNetImpl>(module);
+    kernels::ImageNetsBf16::Member member;
+    for (const auto* conv : {&net.conv1, &net.conv2, &net.conv3, &net.conv4}) {
+      const auto& o = (*conv)->options;
+      member.convs.push_back({flat((*conv)->weight), flat((*conv)->bias), o.out_channels(), o.in_channels(),
+                              (*o.kernel_size())[0], (*o.stride())[0]});
     }
-    const auto& shape = bf16_nets_[0]->conv1->options;
-    first_conv_->pack(weights, biases, shape.in_channels(), (*shape.kernel_size())[0], (*shape.stride())[0]);
+    member.head_weight = flat(net.head->weight);
+    member.head_bias = net.head->bias.item<float>();
+    members.push_back(member);
   }
-  return bf16_members_;
+  bf16_nets_->pack(members, spec_.image_size);
+  return *bf16_nets_;
 }
 
 void RewardEnsemble::bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column) {
-  // conv1 of every member by hand (first_conv_kernel.h), the other layers with oneDNN.
-  const int64_t n = images.size(0), height = first_conv_->output_size(images.size(2)),
-                width = first_conv_->output_size(images.size(3));
-  if (!images.is_contiguous(torch::MemoryFormat::ChannelsLast) || images.size(1) != 3)
-    throw Error("internal: bf16 reward input must be channels-last RGB");
-  std::vector<torch::Tensor> first(size());
-  std::vector<uint16_t*> first_bits(size());
-  for (int64_t m = 0; m < size(); ++m) {
-    first[m] = torch::empty({n, kernels::FirstConvBf16::kFilters, height, width},
-                            torch::TensorOptions(torch::kBFloat16).memory_format(torch::MemoryFormat::ChannelsLast));
-    first_bits[m] = reinterpret_cast<uint16_t*>(first[m].data_ptr<at::BFloat16>());
-  }
-  first_conv_->run(reinterpret_cast<const uint16_t*>(images.data_ptr<at::BFloat16>()), n, images.size(2),
-                   images.size(3), first_bits.data());
-  for (int64_t m = 0; m < size(); ++m)
-    out[m].slice(0, column, column + n).copy_(bf16_nets_[m]->forward_from_first(first[m]));
+  if (!images.is_contiguous(torch::MemoryFormat::ChannelsLast) || images.size(1) != 3 ||
+      images.size(2) != images.size(3) || !out.is_contiguous())
+    throw Error("internal: bf16 reward input must be square channels-last RGB");
+  bf16_nets_->rewards(reinterpret_cast<const uint16_t*>(images.data_ptr<at::BFloat16>()), images.size(0),
+                      images.size(2), out.data_ptr<float>() + column, out.size(1));
 }
 
 torch::Tensor RewardEnsemble::mean_rewards(const torch::Tensor& frames, int64_t batch) {

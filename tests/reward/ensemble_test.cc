@@ -105,9 +105,10 @@ TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
     auto a = f32.mean(0) - f32.mean(), b = bf16.mean(0) - bf16.mean();
     EXPECT_GT((a * b).sum().item<double>() / (a.norm() * b.norm()).item<double>(), 0.999);
   }
-  // Optimiser-like in-place changes of the float weights reach the bf16 copy while it is on:
-  // the heads' biases, and conv1's filters (computed by hand in bf16, packed apart from the copy).
-  for (std::string change : {"head bias", "conv1"}) {
+  // Optimiser-like in-place changes of the float weights reach the packed bf16 nets while
+  // they are on: the heads' biases, conv1's filters (packed for all members at once) and a
+  // later layer's.
+  for (std::string change : {"head bias", "conv1", "conv4"}) {
     ens.set_inference_bf16(true);
     auto before = ens.all_member_rewards(images);
     {
@@ -115,6 +116,7 @@ TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
       for (auto& p : ens.parameters()) {
         if (change == "head bias" && p.dim() == 1 && p.size(0) == 1) p.add_(0.5);
         if (change == "conv1" && p.dim() == 4 && p.size(1) == 3) p.mul_(-1.0);
+        if (change == "conv4" && p.dim() == 4 && p.size(1) == 64) p.mul_(-1.0);
       }
     }
     auto bf16_after = ens.all_member_rewards(images);
@@ -133,7 +135,7 @@ TEST(RewardEnsemble, Bf16InferenceDrawsNoRandomNumbers) {
   auto expected = torch::rand({4});
   torch::manual_seed(11);
   ens.set_inference_bf16(true);
-  ens.all_member_rewards(images);  // builds the bf16 copies
+  ens.all_member_rewards(images);  // packs the bf16 nets
   EXPECT_TRUE(torch::equal(torch::rand({4}), expected));
 }
 

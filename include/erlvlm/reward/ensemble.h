@@ -15,15 +15,12 @@
 
 namespace erlvlm::reward {
 namespace kernels {
-class FirstConvBf16;
+class ImageNetsBf16;
 }
 
 struct ImageRewardNetImpl : torch::nn::Module {
   explicit ImageRewardNetImpl(int64_t image_size);
   torch::Tensor forward(const torch::Tensor& images);  // [B,3,S,S] float in [0,1] -> [B]
-  // The layers after conv1, from conv1's output after its ReLU (bf16 inference computes conv1
-  // by hand).
-  torch::Tensor forward_from_first(const torch::Tensor& first);
   torch::nn::Conv2d conv1{nullptr}, conv2{nullptr}, conv3{nullptr}, conv4{nullptr};
   torch::nn::Linear head{nullptr};
 };
@@ -57,9 +54,9 @@ class RewardEnsemble {
   torch::Tensor all_member_rewards(const torch::Tensor& frames, int64_t batch = 256);
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
-  // Inference of the image CNN in bfloat16 (weights, activations; sums in float; conv1 by hand,
-  // the other layers on oneDNN): ~2x the float speed at batch 256 here (AVX512-BF16), 1.4x at
-  // batch 1; rewards within 3e-3 of float, mean 5e-4 (reward_infer_precision;
+  // Inference of the image CNN in bfloat16 (weights, activations; sums in float; every layer by
+  // hand, src/reward/conv_bf16_kernel.h): ~2.4x the float speed at batch 256 here
+  // (AVX512-BF16); rewards within 3e-3 of float (reward_infer_precision;
   // tests/reward/ensemble_test.cc measures it). Training stays float:
   // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
   // Throws where the CPU has no native bf16 (oneDNN would emulate it, slower than float).
@@ -77,20 +74,16 @@ class RewardEnsemble {
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
   torch::Tensor input_buffer_;  // reused input of all_member_rewards (float or bf16)
-  // set_inference_bf16: bf16 copies of the members and, per float parameter, the (storage,
-  // version) they were copied from; any in-place change bumps a tensor's version.
+  // set_inference_bf16: every member's weights packed in bf16 for the hand-written nets, and per
+  // float parameter the (storage, version) they were packed from; any in-place change bumps a
+  // tensor's version, and the nets are packed again.
   bool bf16_ = false;
-  std::vector<torch::nn::AnyModule> bf16_members_;
-  std::vector<torch::Tensor> bf16_params_, float_params_;  // their parameters, in one order
-  std::vector<std::pair<const void*, int64_t>> bf16_copied_from_;
-  // The image nets of bf16_members_, and all their conv1 filters packed for the hand-written
-  // first convolution (repacked whenever a float parameter changes).
-  std::vector<ImageRewardNet> bf16_nets_;
-  std::shared_ptr<kernels::FirstConvBf16> first_conv_;
-  std::vector<torch::nn::AnyModule>& inference_members();
+  std::vector<torch::Tensor> float_params_;
+  std::vector<std::pair<const void*, int64_t>> bf16_packed_from_;
+  std::shared_ptr<kernels::ImageNetsBf16> bf16_nets_;
+  const kernels::ImageNetsBf16& inference_nets();
   // Every member's rewards of bf16 images [n,3,S,S] (channels-last) into columns
-  // [column, column + n) of out [E, N]: conv1 on the calling thread, the other layers on its
-  // OpenMP threads.
+  // [column, column + n) of out [E, N], on the calling thread.
   void bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column);
 };
 

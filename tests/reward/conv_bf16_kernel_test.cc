@@ -1,4 +1,4 @@
-#include "first_conv_kernel.h"
+#include "conv_bf16_kernel.h"
 
 #include <gtest/gtest.h>
 #include <sys/mman.h>
@@ -11,7 +11,7 @@ namespace erlvlm::reward::kernels {
 namespace {
 
 struct Shape {
-  int64_t channels, kernel, stride, height, width, members;
+  int64_t channels, kernel, stride, height, width, banks, filters = 16;
 };
 
 // Input memory that ends where an unreadable page begins: a read past the images faults.
@@ -39,20 +39,22 @@ class GuardedImages {
 void expect_matches_torch(const Shape& s, int64_t images) {
   SCOPED_TRACE("channels " + std::to_string(s.channels) + " kernel " + std::to_string(s.kernel) + " stride " +
                std::to_string(s.stride) + " " + std::to_string(s.height) + "x" + std::to_string(s.width) +
-               " members " + std::to_string(s.members));
-  torch::manual_seed(s.channels * 100 + s.kernel * 10 + s.members);
+               " banks " + std::to_string(s.banks) + " filters " + std::to_string(s.filters));
+  torch::manual_seed(s.channels * 100 + s.kernel * 10 + s.banks + s.filters);
   auto x = torch::rand({images, s.channels, s.height, s.width}).to(torch::kBFloat16);
   std::vector<torch::Tensor> weights, biases;
   std::vector<const float*> weight_ptrs, bias_ptrs;
-  for (int64_t m = 0; m < s.members; ++m) {
-    weights.push_back(torch::randn({16, s.channels, s.kernel, s.kernel}) * 0.3);
-    biases.push_back(torch::randn({16}) * 0.1);
+  // Weights scaled by the fan-in so that every layer's outputs stay near 1.
+  const double scale = 0.3 * std::sqrt(15.0 / static_cast<double>(s.channels * s.kernel * s.kernel));
+  for (int64_t m = 0; m < s.banks; ++m) {
+    weights.push_back(torch::randn({s.filters, s.channels, s.kernel, s.kernel}) * scale);
+    biases.push_back(torch::randn({s.filters}) * 0.1);
     weight_ptrs.push_back(weights.back().data_ptr<float>());
     bias_ptrs.push_back(biases.back().data_ptr<float>());
   }
-  FirstConvBf16 conv;
-  conv.pack(weight_ptrs, bias_ptrs, s.channels, s.kernel, s.stride);
-  ASSERT_EQ(conv.members(), s.members);
+  ConvBf16 conv;
+  conv.pack(weight_ptrs, bias_ptrs, s.filters, s.channels, s.kernel, s.stride);
+  ASSERT_EQ(conv.banks(), s.banks);
   const int64_t oh = conv.output_size(s.height), ow = conv.output_size(s.width);
   ASSERT_EQ(oh, (s.height - s.kernel) / s.stride + 1);
 
@@ -61,13 +63,13 @@ void expect_matches_torch(const Shape& s, int64_t images) {
   std::memcpy(input.data(), nhwc.data_ptr<at::BFloat16>(), nhwc.numel() * sizeof(uint16_t));
   std::vector<torch::Tensor> outs;
   std::vector<uint16_t*> out_ptrs;
-  for (int64_t m = 0; m < s.members; ++m) {
-    outs.push_back(torch::full({images, oh, ow, 16}, 7.0, torch::kBFloat16));  // all overwritten
+  for (int64_t m = 0; m < s.banks; ++m) {
+    outs.push_back(torch::full({images, oh, ow, s.filters}, 7.0, torch::kBFloat16));  // all overwritten
     out_ptrs.push_back(reinterpret_cast<uint16_t*>(outs.back().data_ptr<at::BFloat16>()));
   }
   conv.run(input.data(), images, s.height, s.width, out_ptrs.data());
 
-  for (int64_t m = 0; m < s.members; ++m) {
+  for (int64_t m = 0; m < s.banks; ++m) {
     auto w = weights[m].to(torch::kBFloat16).to(torch::kFloat32);
     auto b = biases[m].to(torch::kBFloat16).to(torch::kFloat32);
     auto expected = torch::conv2d(x.to(torch::kFloat32), w, b, s.stride).relu().permute({0, 2, 3, 1});
@@ -75,29 +77,38 @@ void expect_matches_torch(const Shape& s, int64_t images) {
     // The float sum rounded once to bf16: within half a bf16 step (2^-9 relative) plus float
     // accumulation noise.
     auto excess = (got - expected).abs() - (expected.abs() * std::ldexp(1.0, -8) + 1e-5);
-    EXPECT_LE(excess.max().item<double>(), 0.0) << "member " << m;
+    EXPECT_LE(excess.max().item<double>(), 0.0) << "bank " << m;
     EXPECT_GT((expected > 0).to(torch::kFloat32).mean().item<double>(), 0.2);  // ReLU not all zero
     EXPECT_EQ((got < 0).sum().item<int64_t>(), 0);
   }
 }
 
-TEST(FirstConvBf16, MatchesTorchOnTheNetsShapeAndOthers) {
+TEST(ConvBf16, MatchesTorchOnTheNetsShapesAndOthers) {
   if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
-  // The reward CNN's conv1 (3 channels, 5x5, stride 3; rows of 15 inputs: a half pair), three
-  // members; then even and odd row lengths, widths that leave a tail after blocks of 8 output
-  // pixels, non-square images, and member counts around the kernel's group of 3.
+  // The reward CNN's conv1 (3 channels, 5x5, stride 3; rows of 15 inputs: a half pair) for
+  // three members at once, then conv2-conv4 as the 224 px net has them (16/32/64 channels into
+  // 32/64/128 filters; rows of 36, 17 and 8 outputs: full passes and tails). Then even and odd
+  // row lengths, widths that leave every tail length after the passes, non-square images, bank
+  // counts around the kernel's group of 4 blocks, and banks of several blocks.
   expect_matches_torch({3, 5, 3, 56, 56, 3}, 3);
+  expect_matches_torch({16, 3, 2, 74, 74, 1, 32}, 2);
+  expect_matches_torch({32, 3, 2, 36, 36, 1, 64}, 2);
+  expect_matches_torch({64, 3, 2, 17, 17, 1, 128}, 2);
   expect_matches_torch({1, 3, 1, 13, 29, 1}, 2);
   expect_matches_torch({2, 3, 2, 20, 35, 2}, 2);
   expect_matches_torch({4, 2, 1, 9, 17, 4}, 2);
   expect_matches_torch({3, 5, 3, 26, 41, 5}, 1);
+  expect_matches_torch({5, 3, 1, 7, 30, 2, 48}, 2);  // 6 blocks: a pass of 4 and one of 2
+  expect_matches_torch({6, 2, 1, 5, 16, 1, 80}, 1);  // 5 blocks: 4 and 1
 }
 
-TEST(FirstConvBf16, RefusesToRunUnpacked) {
-  FirstConvBf16 conv;
+TEST(ConvBf16, RefusesToRunUnpackedOrBadShapes) {
+  ConvBf16 conv;
   uint16_t pixel[3] = {0, 0, 0};
   uint16_t* out[1] = {pixel};
   EXPECT_ANY_THROW(conv.run(pixel, 1, 1, 1, out));
+  float w[3 * 24] = {}, b[24] = {};
+  EXPECT_ANY_THROW(conv.pack({w}, {b}, 24, 3, 1, 1));  // filters not a multiple of 16
 }
 
 }  // namespace
