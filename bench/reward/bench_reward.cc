@@ -14,6 +14,7 @@
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/trainer.h"
 #include "conv_bf16_kernel.h"
+#include "conv_grad_kernel.h"
 
 using namespace erlvlm::reward;
 
@@ -102,8 +103,39 @@ void BM_ConvBf16Layer(benchmark::State& state) {
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// One layer's weight and bias gradients for 64 images, by hand (arg 1 = 1) or by oneDNN through
+// torch's convolution_backward (0). Args: the layer (1-4), by hand.
+void BM_ConvWeightGrad(benchmark::State& state) {
+  struct Shape { int64_t channels, filters, kernel, stride, input; };
+  const Shape shapes[] = {{3, 16, 5, 3, 224}, {16, 32, 3, 2, 74}, {32, 64, 3, 2, 36}, {64, 128, 3, 2, 17}};
+  const Shape s = shapes[state.range(0) - 1];
+  const bool by_hand = state.range(1) != 0;
+  if (by_hand && !kernels::conv_weight_grad_available()) return state.SkipWithError("no AVX-512F on this CPU");
+  torch::set_num_threads(1);
+  const int64_t n = 64;
+  torch::manual_seed(3);
+  auto x = torch::rand({n, s.channels, s.input, s.input}).contiguous(torch::MemoryFormat::ChannelsLast);
+  auto w = (torch::randn({s.filters, s.channels, s.kernel, s.kernel}) * 0.1).contiguous(torch::MemoryFormat::ChannelsLast);
+  const int64_t side = (s.input - s.kernel) / s.stride + 1;
+  auto dy = torch::randn({n, s.filters, side, side}).contiguous(torch::MemoryFormat::ChannelsLast);
+  auto dw = torch::empty({s.filters, s.kernel, s.kernel, s.channels}), db = torch::empty({s.filters});
+  for (auto _ : state) {
+    if (by_hand) {
+      kernels::conv_weight_grad(x.data_ptr<float>(), dy.data_ptr<float>(), n, s.input, s.input, s.channels, s.filters,
+                                s.kernel, s.stride, dw.data_ptr<float>(), db.data_ptr<float>());
+    } else {
+      benchmark::DoNotOptimize(at::convolution_backward(dy, x, w, std::vector<int64_t>{s.filters}, {s.stride, s.stride},
+                                                        {0, 0}, {1, 1}, false, {0, 0}, 1, {false, true, true}));
+    }
+  }
+  const double flops = 2.0 * n * side * side * s.filters * s.channels * s.kernel * s.kernel;
+  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 }  // namespace
 
+BENCHMARK(BM_ConvWeightGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ConvBf16Layer)->ArgName("layer")->DenseRange(1, 4)->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_FitStep)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
 BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})

@@ -2,6 +2,7 @@
 
 #include <dlfcn.h>
 #include <ATen/ThreadLocalState.h>
+#include <ATen/autocast_mode.h>
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
@@ -16,6 +17,7 @@
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 #include "conv_bf16_kernel.h"
+#include "conv_grad_kernel.h"
 
 namespace erlvlm::reward {
 namespace fs = std::filesystem;
@@ -40,6 +42,43 @@ void fanin_init(torch::nn::Conv2d& conv) {
   double bound = 1.0 / std::sqrt(fan_in);
   w.uniform_(-bound, bound);
   conv->bias.zero_();
+}
+// A training convolution (float, channels-last, no padding) whose weight and bias gradients
+// come from conv_grad_kernel.h; its forward and input gradient are oneDNN's, as before.
+struct ConvWithOwnWeightGrad : torch::autograd::Function<ConvWithOwnWeightGrad> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+                               const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
+    ctx->save_for_backward({x, weight});
+    ctx->saved_data["stride"] = stride;
+    return torch::conv2d(x, weight, bias, stride);
+  }
+  static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
+                                                 torch::autograd::variable_list grads) {
+    const auto saved = ctx->get_saved_variables();
+    const auto x = saved[0].contiguous(torch::MemoryFormat::ChannelsLast), weight = saved[1];
+    const int64_t stride = ctx->saved_data["stride"].toInt();
+    const auto dy = grads[0].contiguous(torch::MemoryFormat::ChannelsLast);
+    torch::Tensor dx;
+    if (ctx->needs_input_grad(0))
+      dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
+                                                {0, 0}, 1, {true, false, false}));
+    auto dw = torch::empty(weight.sizes(), weight.options().memory_format(torch::MemoryFormat::ChannelsLast));
+    auto db = torch::empty({weight.size(0)}, weight.options());
+    kernels::conv_weight_grad(x.data_ptr<float>(), dy.data_ptr<float>(), x.size(0), x.size(2), x.size(3), x.size(1),
+                              weight.size(0), weight.size(2), stride, dw.data_ptr<float>(), db.data_ptr<float>());
+    return {dx, dw, db, torch::Tensor()};
+  }
+};
+
+// One of the net's convolutions: in a float fit through ConvWithOwnWeightGrad, otherwise the
+// module's own forward (inference, bf16 autocast, CPUs without AVX-512).
+torch::Tensor convolve(torch::nn::Conv2d& conv, const torch::Tensor& x) {
+  static const bool own_grad = kernels::conv_weight_grad_available();
+  const bool fit = own_grad && torch::GradMode::is_enabled() && conv->weight.requires_grad() &&
+                   x.scalar_type() == torch::kFloat32 && !at::autocast::is_cpu_enabled() &&
+                   conv->weight.size(0) % 16 == 0;  // no padding: the net's convolutions have none
+  if (!fit) return conv(x);
+  return ConvWithOwnWeightGrad::apply(x, conv->weight, conv->bias, (*conv->options.stride())[0]);
 }
 }  // namespace
 
@@ -67,10 +106,10 @@ torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // Every layer channels-last, conv1 included (image_input() writes that layout directly):
   // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
   // time of the convolution itself.
-  auto h = conv1(x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
-  h = conv2(h).relu_();
-  h = conv3(h).relu_();
-  h = conv4(h).relu_();
+  auto h = convolve(conv1, x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
+  h = convolve(conv2, h).relu_();
+  h = convolve(conv3, h).relu_();
+  h = convolve(conv4, h).relu_();
   return torch::tanh(head(h.flatten(1))).squeeze(1);
 }
 

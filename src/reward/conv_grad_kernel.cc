@@ -1,0 +1,125 @@
+#include "conv_grad_kernel.h"
+
+#include <immintrin.h>
+
+#include <algorithm>
+#include <vector>
+
+#include "erlvlm/core/error.h"
+
+namespace erlvlm::reward::kernels {
+
+namespace {
+int64_t out_size(int64_t in, int64_t kernel, int64_t stride) { return in < kernel ? 0 : (in - kernel) / stride + 1; }
+
+struct Image {
+  const float* x;   // one image [height][width][channels]
+  const float* dy;  // its output gradient [oh][ow][filters]
+  int64_t oh, ow, row_stride, pixel_step, filters;
+};
+
+// The sums of x[window + offset + r] * dy[pixel][16 (b0 + m) ..] over output rows [oy0, oy1),
+// added to acc[r][16 (b0 + m) ..] (rows of `filters`): R window inputs of one kernel row (the
+// contiguous kx, channel run) against M blocks of 16 filters, R x M accumulators in registers.
+template <int M, int R>
+__attribute__((target("avx512f"))) void accumulate(const Image& im, int64_t oy0, int64_t oy1, int64_t offset,
+                                                   int64_t b0, float* acc_rows) {
+  __m512 acc[R][M];
+#pragma GCC unroll 24
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int m = 0; m < M; ++m) acc[r][m] = _mm512_loadu_ps(acc_rows + r * im.filters + 16 * (b0 + m));
+  for (int64_t oy = oy0; oy < oy1; ++oy) {
+    const float* xrow = im.x + oy * im.row_stride + offset;
+    const float* dyrow = im.dy + oy * im.ow * im.filters + 16 * b0;
+    for (int64_t ox = 0; ox < im.ow; ++ox) {
+      __m512 g[M];
+#pragma GCC unroll 4
+      for (int m = 0; m < M; ++m) g[m] = _mm512_loadu_ps(dyrow + ox * im.filters + 16 * m);
+      const float* xp = xrow + ox * im.pixel_step;
+#pragma GCC unroll 24
+      for (int r = 0; r < R; ++r) {
+        const __m512 v = _mm512_set1_ps(xp[r]);
+#pragma GCC unroll 4
+        for (int m = 0; m < M; ++m) acc[r][m] = _mm512_fmadd_ps(v, g[m], acc[r][m]);
+      }
+    }
+  }
+#pragma GCC unroll 24
+  for (int r = 0; r < R; ++r)
+#pragma GCC unroll 4
+    for (int m = 0; m < M; ++m) _mm512_storeu_ps(acc_rows + r * im.filters + 16 * (b0 + m), acc[r][m]);
+}
+
+using Accumulate = void (*)(const Image&, int64_t, int64_t, int64_t, int64_t, float*);
+
+// The widest tile of R inputs that divides a kernel row (so that no tile crosses into the next
+// image row) with R x M accumulators at most 24.
+template <int M>
+Accumulate pick(int64_t row_len, int64_t* r) {
+  constexpr int kMax = 24 / M;
+#define ERLVLM_TRY(R)                              \
+  if ((R) <= kMax && row_len % (R) == 0) {         \
+    *r = (R);                                      \
+    return &accumulate<M, ((R) <= kMax ? (R) : 1)>; \
+  }
+  ERLVLM_TRY(24) ERLVLM_TRY(16) ERLVLM_TRY(15) ERLVLM_TRY(12) ERLVLM_TRY(8) ERLVLM_TRY(6) ERLVLM_TRY(5)
+  ERLVLM_TRY(4) ERLVLM_TRY(3) ERLVLM_TRY(2)
+#undef ERLVLM_TRY
+  *r = 1;
+  return &accumulate<M, 1>;
+}
+
+// db[f] += the sum of `pixels` rows of dy.
+__attribute__((target("avx512f"))) void add_rows(const float* dy, int64_t pixels, int64_t filters, float* db) {
+  for (int64_t f = 0; f < filters; f += 16) {
+    __m512 s = _mm512_loadu_ps(db + f);
+    for (int64_t p = 0; p < pixels; ++p) s = _mm512_add_ps(s, _mm512_loadu_ps(dy + p * filters + f));
+    _mm512_storeu_ps(db + f, s);
+  }
+}
+}  // namespace
+
+bool conv_weight_grad_available() {
+#if defined(__x86_64__) && defined(__GNUC__)
+  return __builtin_cpu_supports("avx512f");
+#else
+  return false;
+#endif
+}
+
+void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height, int64_t width, int64_t channels,
+                      int64_t filters, int64_t kernel, int64_t stride, float* dw, float* db) {
+  if (!conv_weight_grad_available()) throw Error("internal: the convolution gradient kernel needs AVX-512F");
+  if (filters < 16 || filters % 16 != 0 || channels < 1 || kernel < 1 || stride < 1)
+    throw Error("internal: bad convolution gradient shape");
+  const int64_t oh = out_size(height, kernel, stride), ow = out_size(width, kernel, stride);
+  const int64_t row_len = kernel * channels, inputs = kernel * row_len, blocks = filters / 16;
+  // Sums in [input][filter] order (a tile's accumulators are rows of it), transposed at the end.
+  thread_local std::vector<float> sums;
+  sums.assign(static_cast<size_t>(inputs * filters), 0.0f);
+  const int64_t group = blocks % 4 == 0 ? 4 : blocks % 2 == 0 ? 2 : 1;
+  int64_t tile = 1;
+  const Accumulate fn = group == 4 ? pick<4>(row_len, &tile) : group == 2 ? pick<2>(row_len, &tile)
+                                                                         : pick<1>(row_len, &tile);
+  // A band of output rows at a time (~64 pixels): its output gradient and input rows stay in
+  // the core's first-level cache for every tile; whole images did not for conv1 (950 KB).
+  const int64_t band = std::max<int64_t>(1, 64 / ow);
+  std::fill(db, db + filters, 0.0f);
+  for (int64_t i = 0; i < n; ++i) {
+    const Image im{x + i * height * width * channels, dy + i * oh * ow * filters, oh, ow,
+                   stride * width * channels, stride * channels, filters};
+    for (int64_t oy0 = 0; oy0 < oh; oy0 += band) {
+      const int64_t oy1 = std::min(oh, oy0 + band);
+      for (int64_t ky = 0; ky < kernel; ++ky)
+        for (int64_t j0 = 0; j0 < row_len; j0 += tile)
+          for (int64_t b0 = 0; b0 < blocks; b0 += group)
+            fn(im, oy0, oy1, ky * width * channels + j0, b0, sums.data() + (ky * row_len + j0) * filters);
+      add_rows(im.dy + oy0 * ow * filters, (oy1 - oy0) * ow, filters, db);  // the band, still cached
+    }
+  }
+  for (int64_t k = 0; k < inputs; ++k)
+    for (int64_t f = 0; f < filters; ++f) dw[f * inputs + k] = sums[k * filters + f];
+}
+
+}  // namespace erlvlm::reward::kernels
