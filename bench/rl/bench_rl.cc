@@ -36,6 +36,33 @@ void BM_SacUpdate(benchmark::State& state) {
   state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
 }
 
+// The update as the training loop runs it: between two updates a render and the reward CNN
+// stream tens of MB through the caches. Here 64 MB are written on every compute thread
+// between updates (untimed), so each update starts with cold caches. Arg: OpenMP threads.
+void BM_SacUpdateColdCaches(benchmark::State& state) {
+  const int threads = static_cast<int>(state.range(0));
+  erlvlm::reward::set_compute_threads(threads);
+  ReplayBuffer buf(100000, 39, 4);
+  fill(buf, 100000);
+  SacAgent agent(39, 4, SacSettings{}, 1);
+  std::vector<std::vector<char>> junk(threads, std::vector<char>(64 << 20, 1));
+  int64_t step = 0;
+  for (int i = 0; i < 5; ++i) agent.update(buf, ++step);
+  char sink = 0;
+  for (auto _ : state) {
+    state.PauseTiming();
+    erlvlm::reward::run_per_core(threads, [&](int64_t k) {
+      auto& j = junk[k];
+      for (size_t i = 0; i < j.size(); i += 64) j[i] = static_cast<char>(j[i] + 1);
+    });
+    sink = static_cast<char>(sink + junk[0][0]);
+    state.ResumeTiming();
+    agent.update(buf, ++step);
+  }
+  benchmark::DoNotOptimize(sink);
+  state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+}
+
 void BM_StateEntropyUpdate(benchmark::State& state) {
   erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(2)));
   const int64_t stored = state.range(1);
@@ -80,6 +107,7 @@ BENCHMARK_CAPTURE(BM_Gemm, onednn, true)->ArgName("threads")->Arg(1)->Arg(2)->Us
 // Arguments: torch (OpenMP) threads, [stored states,] OpenBLAS threads.
 BENCHMARK(BM_SacUpdate)->ArgNames({"omp", "blas"})->Args({1, 1})->Args({2, 1})->Args({1, 2})->Args({2, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_SacUpdateColdCaches)->ArgName("omp")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
     ->Args({1, 1000, 1})->Args({1, 10000, 1})->Args({1, 1000, 2})->Args({1, 10000, 2})->Args({2, 10000, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
