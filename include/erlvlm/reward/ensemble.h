@@ -55,7 +55,7 @@ class RewardEnsemble {
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
   // Inference of the image CNN in bfloat16 (weights, activations; sums in float; every layer by
-  // hand, src/reward/conv_bf16_kernel.h): ~2.4x the float speed at batch 256 here
+  // hand, src/reward/conv_bf16_kernel.h): ~2.6x the float speed at batch 256 here
   // (AVX512-BF16); rewards within 3e-3 of float (reward_infer_precision;
   // tests/reward/ensemble_test.cc measures it). Training stays float:
   // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
