@@ -59,7 +59,7 @@ class RewardEnsemble {
   // (AVX512-BF16); rewards within 3e-3 of float (reward_infer_precision;
   // tests/reward/ensemble_test.cc measures it). Training stays float:
   // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
-  // Throws where the CPU has no native bf16 (oneDNN would emulate it, slower than float).
+  // Throws where the CPU has no AVX512-BF16 (the hand-written kernels need it).
   void set_inference_bf16(bool on);
   bool inference_bf16() const { return bf16_; }
 
