@@ -6,6 +6,7 @@
 #include <cmath>
 #include <string>
 
+#include "conv_shape.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::reward::kernels {
@@ -17,7 +18,6 @@ constexpr int64_t kMaxGroup = 4;  // blocks of 16 filters per pass
 // registers.
 constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : 12; }
 
-int64_t out_size(int64_t in, int64_t kernel, int64_t stride) { return in < kernel ? 0 : (in - kernel) / stride + 1; }
 
 float bf16_value(uint16_t bits) {
   const uint32_t u = static_cast<uint32_t>(bits) << 16;
@@ -94,7 +94,7 @@ __attribute__((target("avx512f,avx512bw,avx512bf16"))) void conv_rows(
     const uint16_t* images, int64_t n, int64_t height, int64_t width, int64_t channels, int64_t stride,
     const Geometry& g, const uint32_t* pairs, const float* bias, int64_t b0, uint16_t* const* out) {
   constexpr int P = pixels_per_pass(M);
-  const int64_t oh = out_size(height, g.kernel, stride), ow = out_size(width, g.kernel, stride);
+  const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   for (int64_t img = 0; img < n; ++img)
     for (int64_t oy = 0; oy < oh; ++oy) {
       const uint16_t* row = images + ((img * height + oy * stride) * width) * channels;
@@ -138,7 +138,7 @@ void ConvBf16::pack(const std::vector<const float*>& weights, const std::vector<
     }
 }
 
-int64_t ConvBf16::output_size(int64_t input_size) const { return out_size(input_size, kernel_, stride_); }
+int64_t ConvBf16::output_size(int64_t input_size) const { return conv_output_size(input_size, kernel_, stride_); }
 
 void ConvBf16::run(const uint16_t* images, int64_t n, int64_t height, int64_t width, uint16_t* const* out) const {
   if (banks_ == 0) throw Error("internal: bf16 convolution not packed");
@@ -146,7 +146,9 @@ void ConvBf16::run(const uint16_t* images, int64_t n, int64_t height, int64_t wi
   const int64_t row_inputs = kernel_ * channels_, blocks = banks_ * filters_ / 16, per_bank = filters_ / 16;
   const Geometry g{width * channels_, stride_ * channels_, kernel_, row_inputs / 2, (row_inputs + 1) / 2, blocks,
                    filters_};
-  std::vector<uint16_t*> block_out(blocks);  // each block's first output element
+  // Each block's first output element; reused, as this runs for every layer of every image.
+  thread_local std::vector<uint16_t*> block_out;
+  block_out.resize(blocks);
   for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
   for (int64_t b0 = 0; b0 < blocks; b0 += kMaxGroup) {
     const int64_t group = std::min(kMaxGroup, blocks - b0);

@@ -5,12 +5,12 @@
 #include <algorithm>
 #include <vector>
 
+#include "conv_shape.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::reward::kernels {
 
 namespace {
-int64_t out_size(int64_t in, int64_t kernel, int64_t stride) { return in < kernel ? 0 : (in - kernel) / stride + 1; }
 
 struct Image {
   const float* x;   // one image [height][width][channels]
@@ -93,7 +93,7 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   if (!conv_weight_grad_available()) throw Error("internal: the convolution gradient kernel needs AVX-512F");
   if (filters < 16 || filters % 16 != 0 || channels < 1 || kernel < 1 || stride < 1)
     throw Error("internal: bad convolution gradient shape");
-  const int64_t oh = out_size(height, kernel, stride), ow = out_size(width, kernel, stride);
+  const int64_t oh = conv_output_size(height, kernel, stride), ow = conv_output_size(width, kernel, stride);
   const int64_t row_len = kernel * channels, inputs = kernel * row_len, blocks = filters / 16;
   // Sums in [input][filter] order (a tile's accumulators are rows of it), transposed at the end.
   thread_local std::vector<float> sums;

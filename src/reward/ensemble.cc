@@ -17,6 +17,7 @@
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 #include "conv_bf16_kernel.h"
+#include "conv_shape.h"
 #include "conv_grad_kernel.h"
 
 namespace erlvlm::reward {
@@ -30,9 +31,6 @@ void set_omp_threads(int n) {
   if (fn) fn(n);
 }
 
-int64_t conv_out(int64_t size, int64_t kernel, int64_t stride) {
-  return size < kernel ? 0 : (size - kernel) / stride + 1;
-}
 
 // The reference's fanin_init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in = in*k*k, bias 0.
 void fanin_init(torch::nn::Conv2d& conv) {
@@ -94,7 +92,7 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
   torch::NoGradGuard no_grad;
   for (auto* c : {&conv1, &conv2, &conv3, &conv4})
     (*c)->weight.set_data((*c)->weight.contiguous(torch::MemoryFormat::ChannelsLast));
-  int64_t s = conv_out(conv_out(conv_out(conv_out(image_size, 5, 3), 3, 2), 3, 2), 3, 2);
+  int64_t s = conv_output_size(conv_output_size(conv_output_size(conv_output_size(image_size, 5, 3), 3, 2), 3, 2), 3, 2);
   if (s < 1) throw Error("image_size " + std::to_string(image_size) + " is too small for the reward CNN");
   head = register_module("head", torch::nn::Linear(128 * s * s, 1));
   head->weight.uniform_(-1e-3, 1e-3);  // the reference's init_w: start near reward 0
