@@ -25,10 +25,10 @@ replay_capacity: 200000
 store_frames: true
 compress_frames: true
 # Not in the paper: the reward CNN's inference (each step's reward, relabelling 200,000 frames
-# per session) in bfloat16, ~2x the fp32 speed here (AVX512-BF16); rewards within ~3e-3 of
-# fp32 (mean 5e-4; tests/reward/ensemble_test.cc). Fits stay fp32. reward_infer_precision=fp32
-# for float inference (or a CPU without AVX512-BF16, where bf16 is refused).
-reward_infer_precision: bf16
+# per session) in bfloat16 where the CPU has AVX512-BF16 (~2.6x the fp32 speed; rewards within
+# ~3e-3 of fp32, mean 5e-4; tests/reward/ensemble_test.cc), in fp32 on other CPUs; config.yaml
+# records which. Fits stay fp32. reward_infer_precision=fp32 for float inference everywhere.
+reward_infer_precision: auto
 sac:
   hidden: 256
   layers: 3

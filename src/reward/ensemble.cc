@@ -210,7 +210,8 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
 
 void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
-    throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (its kernels use it; use fp32 on this one)");
+    throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (its kernels use it): use fp32 or auto on this "
+                "one (a run made with bf16 resumes with reward_infer_precision=fp32)");
   bf16_ = on;
   if (!on) float_params_.clear(), bf16_packed_from_.clear(), bf16_nets_.reset();
 }

@@ -895,7 +895,8 @@ void Loop::check_resume_config() {
     std::string a = value_text(saved, k), b = value_text(config_, k);
     if (a != b)
       throw Error("cannot resume " + dir_.string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
-                  "=" + b + " (only schedule length, evaluation, threads and teacher connection settings may change)");
+                  "=" + b + " (only schedule length, evaluation, threads, the reward inference's precision and teacher "
+                  "connection settings may change)");
   }
 }
 

@@ -3,6 +3,7 @@
 #include <set>
 
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
 #include "erlvlm/reward/config.h"
 #include "erlvlm/teacher/teacher.h"
@@ -53,9 +54,10 @@ ConfigSchema train_config_schema() {
                 "std 1) and apply the same affine map to new steps; not in the paper")
       .add_int("reward_infer_batch", 256, "frames per batch when relabelling")
       .add_string("reward_infer_precision", "fp32",
-                  "the reward CNN's inference (each step's reward, relabelling, evaluation): fp32, "
-                  "or bf16 (~1.5-2x faster on CPUs with AVX512-BF16, rewards within ~1e-3; fits stay fp32)",
-                  {"fp32", "bf16"})
+                  "the reward CNN's inference (each step's reward, relabelling, evaluation): fp32; bf16 "
+                  "(~2.6x faster, needs a CPU with AVX512-BF16, rewards within ~3e-3; fits stay fp32); or "
+                  "auto: bf16 where the CPU has AVX512-BF16, else fp32 (the run records which)",
+                  {"fp32", "bf16", "auto"})
       .add_bool("progress", true, "live progress line on stderr");
   return s;
 }
@@ -91,6 +93,9 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   // rating loss (with it the tiny drawer-open test's fit stayed at chance, 0.52).
   if (method == "rl-vlm-f" && !c.is_set("reward_loss")) c.set("reward_loss", "ce", "method=rl-vlm-f");
   if (!c.is_set("teacher.seed")) c.set("teacher.seed", std::to_string(c.get_int("seed")), "seed");
+  // Resolved here, so that config.yaml records the precision the run used on this CPU.
+  if (c.get_string("reward_infer_precision") == "auto")
+    c.set("reward_infer_precision", cpu_has_native_bf16() ? "bf16" : "fp32", "reward_infer_precision=auto");
   for (const char* k : {"num_train_steps", "num_interact", "reward_batch", "segment", "eval_frequency",
                         "num_eval_episodes", "save_interval", "reset_update", "sac.hidden", "sac.layers",
                         "sac.batch_size", "knn_k", "reward_infer_batch"})
@@ -114,7 +119,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
 bool resume_may_change(const std::string& key) {
   static const std::set<std::string> keys = {
       "num_train_steps", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
-      "reward_infer_batch", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
+      "reward_infer_batch", "reward_infer_precision", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
       "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
       "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url"};
   return keys.count(key) > 0;

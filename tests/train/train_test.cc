@@ -284,6 +284,23 @@ TEST(Train, Bf16InferenceRunResumesToTheSameMetrics) {
   EXPECT_EQ(lines_of(resumed / "ratings.jsonl"), lines_of(straight / "ratings.jsonl"));
 }
 
+// reward_infer_precision=auto (the paper presets) is bf16 where the CPU has AVX512-BF16 and
+// fp32 elsewhere, so the presets run on either; config.yaml records which, and the run is the
+// one asked for by that name. A run moves to a CPU of the other kind: resumed with the
+// precision named, it goes on (only this precision-changing key of the model's may change).
+TEST(Train, AutoPrecisionIsThisCpusAndRecorded) {
+  const std::string here = cpu_has_native_bf16() ? "bf16" : "fp32";
+  fs::path automatic = scratch("precision-auto"), named = scratch("precision-named"), moved = scratch("precision-moved");
+  train(automatic, tiny({"reward_infer_precision=auto"}));
+  train(named, tiny({"reward_infer_precision=" + here}));
+  EXPECT_EQ(resolve_train_config({(automatic / "config.yaml").string()}, {}).get_string("reward_infer_precision"), here);
+  EXPECT_EQ(metrics_without_time(automatic), metrics_without_time(named));
+  train(moved, tiny({"reward_infer_precision=auto"}), false, 250);  // checkpoint at step 200
+  auto r = train(moved, tiny({"reward_infer_precision=fp32"}), true);
+  EXPECT_EQ(r.steps, 300);
+  EXPECT_EQ(resolve_train_config({(moved / "config.yaml").string()}, {}).get_string("reward_infer_precision"), "fp32");
+}
+
 // eval_learned_return=false skips the evaluation's renders: the same run, with an empty
 // eval_return_learned column.
 TEST(Train, EvalWithoutLearnedReturnChangesNothingElse) {
