@@ -13,7 +13,7 @@
 #include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/trainer.h"
-#include "conv_bf16_kernel.h"
+#include "conv_infer_kernel.h"
 #include "conv_grad_kernel.h"
 
 using namespace erlvlm::reward;
@@ -78,29 +78,37 @@ void BM_Inference(benchmark::State& state) {
   state.counters["images/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// One layer of the 224 px net's bf16 inference by hand, one image. Args: the layer (1-4); conv1
-// computes the 3 members' filters at once, as inference does.
-void BM_ConvBf16Layer(benchmark::State& state) {
-  if (!erlvlm::cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
+// One layer of the 224 px net's inference by hand, one image. Args: the layer (1-4; conv1
+// computes the 3 members' filters at once, as inference does), bf16 (1) or float (0).
+template <typename T>
+void run_conv_layer(benchmark::State& state) {
   struct Shape { int64_t channels, filters, kernel, stride, input, banks; };
   const Shape shapes[] = {{3, 16, 5, 3, 224, 3}, {16, 32, 3, 2, 74, 1}, {32, 64, 3, 2, 36, 1}, {64, 128, 3, 2, 17, 1}};
   const Shape s = shapes[state.range(0) - 1];
+  const auto dtype = kernels::ConvRelu<T>::kBf16 ? torch::kBFloat16 : torch::kFloat32;
   torch::manual_seed(2);
   auto weights = torch::randn({s.banks, s.filters, s.channels, s.kernel, s.kernel}) * 0.05;
   auto biases = torch::randn({s.banks, s.filters}) * 0.1;
   std::vector<const float*> w, b;
-  for (int64_t k = 0; k < s.banks; ++k) w.push_back(weights[k].data_ptr<float>()), b.push_back(biases[k].data_ptr<float>());
-  kernels::ConvBf16 conv;
+  for (int64_t k = 0; k < s.banks; ++k) w.push_back(static_cast<const float*>(weights[k].data_ptr())), b.push_back(static_cast<const float*>(biases[k].data_ptr()));
+  kernels::ConvRelu<T> conv;
   conv.pack(w, b, s.filters, s.channels, s.kernel, s.stride);
-  auto image = torch::rand({s.input, s.input, s.channels}).to(torch::kBFloat16);
+  auto image = torch::rand({s.input, s.input, s.channels}).to(dtype);
   const int64_t side = conv.output_size(s.input);
-  auto out = torch::empty({s.banks, side, side, s.filters}, torch::kBFloat16);
-  std::vector<uint16_t*> outs;
-  for (int64_t k = 0; k < s.banks; ++k) outs.push_back(reinterpret_cast<uint16_t*>(out[k].data_ptr<at::BFloat16>()));
-  const auto* in = reinterpret_cast<const uint16_t*>(image.data_ptr<at::BFloat16>());
+  auto out = torch::empty({s.banks, side, side, s.filters}, dtype);
+  std::vector<T*> outs;
+  for (int64_t k = 0; k < s.banks; ++k) outs.push_back(static_cast<T*>(out[k].data_ptr()));
+  const auto* in = static_cast<const T*>(image.data_ptr());
   for (auto _ : state) conv.run(in, 1, s.input, s.input, outs.data());
   const double flops = 2.0 * s.banks * side * side * s.filters * s.channels * s.kernel * s.kernel;
   state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+void BM_ConvLayer(benchmark::State& state) {
+  const bool bf16 = state.range(1) != 0;
+  if (!kernels::inference_kernels_available(bf16)) return state.SkipWithError("this CPU lacks the kernels' instructions");
+  if (bf16) return run_conv_layer<uint16_t>(state);
+  run_conv_layer<float>(state);
 }
 
 // One layer's weight and bias gradients for 64 images, by hand (arg 1 = 1) or by oneDNN through
@@ -136,7 +144,8 @@ void BM_ConvWeightGrad(benchmark::State& state) {
 
 BENCHMARK(BM_ConvWeightGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_ConvBf16Layer)->ArgName("layer")->DenseRange(1, 4)->Unit(benchmark::kMicrosecond)->UseRealTime();
+BENCHMARK(BM_ConvLayer)->ArgNames({"layer", "bf16"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
+    ->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_FitStep)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
 BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})
     ->Args({1, 1, 0})->Args({2, 1, 0})->Args({1, 256, 0})->Args({2, 256, 0})

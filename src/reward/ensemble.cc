@@ -16,7 +16,7 @@
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
-#include "conv_bf16_kernel.h"
+#include "conv_infer_kernel.h"
 #include "conv_shape.h"
 #include "conv_grad_kernel.h"
 
@@ -166,9 +166,9 @@ torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor
 
 torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, int64_t batch) {
   const bool images = frames.scalar_type() == torch::kUInt8;
-  const bool bf16 = bf16_ && images && spec_.kind == NetKind::Cnn;
-  if (bf16) inference_nets();  // packed before the cores start
-  const auto dtype = bf16 ? torch::kBFloat16 : torch::kFloat32;
+  const bool own = images && own_inference();
+  if (own) pack_inference_nets();  // before the cores start
+  const auto dtype = own && bf16_ ? torch::kBFloat16 : torch::kFloat32;
   c10::InferenceMode guard;
   const int64_t n = frames.size(0);
   auto out = torch::empty({size(), n}, torch::kFloat32);
@@ -184,7 +184,7 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
         const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
         auto part = input_buffer_.slice(0, lo, hi);
         image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype);
-        if (bf16) return bf16_image_rewards(part, out, start + lo);
+        if (own) return own_image_rewards(part, out, start + lo);
         for (int64_t m = 0; m < size(); ++m)
           out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
       });
@@ -197,8 +197,8 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       // Images go through the reused buffer: fresh pages cost more than the conversion here.
       if (images) image_input(frames, nullptr, start, end - start, input_buffer_, true, dtype);
       auto x = images ? input_buffer_ : frames.slice(0, start, end).to(torch::kFloat32);
-      if (bf16) {
-        bf16_image_rewards(x, out, start);
+      if (own) {
+        own_image_rewards(x, out, start);
       } else {
         for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
       }
@@ -212,33 +212,29 @@ void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
     throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (its kernels use it): use fp32 or auto on this "
                 "one (a run made with bf16 resumes with reward_infer_precision=fp32)");
+  if (on != bf16_) packed_from_.clear(), bf16_nets_.reset(), f32_nets_.reset();
   bf16_ = on;
-  if (!on) float_params_.clear(), bf16_packed_from_.clear(), bf16_nets_.reset();
 }
 
-const kernels::ImageNetsBf16& RewardEnsemble::inference_nets() {
-  if (!bf16_nets_) {
-    bf16_nets_ = std::make_shared<kernels::ImageNetsBf16>();
-    float_params_ = parameters();
-    bf16_packed_from_.assign(float_params_.size(), {nullptr, -1});
-  }
-  // Called for every batch of rewards: packed again only when a parameter changed.
-  bool changed = false;
-  for (size_t i = 0; i < float_params_.size(); ++i) {
-    const std::pair<const void*, int64_t> from{float_params_[i].data_ptr(), float_params_[i]._version()};
-    if (bf16_packed_from_[i] != from) changed = true, bf16_packed_from_[i] = from;
-  }
-  if (!changed) return *bf16_nets_;
-  torch::NoGradGuard no_grad;
-  std::vector<torch::Tensor> kept;  // float, contiguous in torch's layout, alive while packing
+bool RewardEnsemble::own_inference() const {
+  static const bool f32 = kernels::inference_kernels_available(false), bf16 = kernels::inference_kernels_available(true);
+  return spec_.kind == NetKind::Cnn && (bf16_ ? bf16 : f32);
+}
+
+namespace {
+// Every member's layers as the hand-written nets read them; `kept` holds the float, contiguous
+// copies the pointers point into, alive while packing.
+template <typename T>
+std::vector<typename kernels::ImageNets<T>::Member> inference_members(
+    const std::vector<std::shared_ptr<torch::nn::Module>>& modules, std::vector<torch::Tensor>& kept) {
   auto flat = [&](const torch::Tensor& t) {
     kept.push_back(t.detach().contiguous());
     return kept.back().data_ptr<float>();
   };
-  std::vector<kernels::ImageNetsBf16::Member> members;
-  for (const auto& module : modules_) {
+  std::vector<typename kernels::ImageNets<T>::Member> members;
+  for (const auto& module : modules) {
     const auto& net = *std::dynamic_pointer_cast<ImageRewardNetImpl>(module);
-    kernels::ImageNetsBf16::Member member;
+    typename kernels::ImageNets<T>::Member member;
     for (const auto* conv : {&net.conv1, &net.conv2, &net.conv3, &net.conv4}) {
       const auto& o = (*conv)->options;
       member.convs.push_back({flat((*conv)->weight), flat((*conv)->bias), o.out_channels(), o.in_channels(),
@@ -248,16 +244,43 @@ const kernels::ImageNetsBf16& RewardEnsemble::inference_nets() {
     member.head_bias = net.head->bias.item<float>();
     members.push_back(member);
   }
-  bf16_nets_->pack(members, spec_.image_size);
-  return *bf16_nets_;
+  return members;
+}
+}  // namespace
+
+void RewardEnsemble::pack_inference_nets() {
+  if (packed_from_.empty()) {
+    float_params_ = parameters();
+    packed_from_.assign(float_params_.size(), {nullptr, -1});
+  }
+  // Called for every batch of rewards: packed again only when a parameter changed.
+  bool changed = false;
+  for (size_t i = 0; i < float_params_.size(); ++i) {
+    const std::pair<const void*, int64_t> from{float_params_[i].data_ptr(), float_params_[i]._version()};
+    if (packed_from_[i] != from) changed = true, packed_from_[i] = from;
+  }
+  if (!changed) return;
+  torch::NoGradGuard no_grad;
+  std::vector<torch::Tensor> kept;
+  if (bf16_) {
+    if (!bf16_nets_) bf16_nets_ = std::make_shared<kernels::ImageNets<uint16_t>>();
+    bf16_nets_->pack(inference_members<uint16_t>(modules_, kept), spec_.image_size);
+  } else {
+    if (!f32_nets_) f32_nets_ = std::make_shared<kernels::ImageNets<float>>();
+    f32_nets_->pack(inference_members<float>(modules_, kept), spec_.image_size);
+  }
 }
 
-void RewardEnsemble::bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column) {
+void RewardEnsemble::own_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column) {
   if (!images.is_contiguous(torch::MemoryFormat::ChannelsLast) || images.size(1) != 3 ||
       images.size(2) != images.size(3) || !out.is_contiguous())
-    throw Error("internal: bf16 reward input must be square channels-last RGB");
-  bf16_nets_->rewards(reinterpret_cast<const uint16_t*>(images.data_ptr<at::BFloat16>()), images.size(0),
-                      images.size(2), out.data_ptr<float>() + column, out.size(1));
+    throw Error("internal: the reward nets' input must be square channels-last RGB");
+  float* to = out.data_ptr<float>() + column;
+  if (bf16_)
+    bf16_nets_->rewards(reinterpret_cast<const uint16_t*>(images.data_ptr<at::BFloat16>()), images.size(0),
+                        images.size(2), to, out.size(1));
+  else
+    f32_nets_->rewards(images.data_ptr<float>(), images.size(0), images.size(2), to, out.size(1));
 }
 
 torch::Tensor RewardEnsemble::mean_rewards(const torch::Tensor& frames, int64_t batch) {

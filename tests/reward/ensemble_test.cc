@@ -83,6 +83,46 @@ RewardEnsemble spread_ensemble(int64_t size) {
   return ens;
 }
 
+// An optimiser-like in-place change of the float weights: the heads' biases, conv1's filters
+// (packed for all members at once by the hand-written nets) or a later layer's.
+void change_weights(RewardEnsemble& ens, const std::string& change) {
+  torch::NoGradGuard g;
+  for (auto& p : ens.parameters()) {
+    if (change == "head bias" && p.dim() == 1 && p.size(0) == 1) p.add_(0.5);
+    if (change == "conv1" && p.dim() == 4 && p.size(1) == 3) p.mul_(-1.0);
+    if (change == "conv4" && p.dim() == 4 && p.size(1) == 64) p.mul_(-1.0);
+  }
+}
+
+// Float inference (every layer by hand on AVX-512 CPUs) gives the members' own forward (torch's
+// convolutions) to float rounding, at batch 1 and in batches over one core or two, and follows
+// optimiser-like in-place changes of the weights.
+TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) {
+  auto ens = spread_ensemble(96);
+  auto images = random_images(64, 96, 6);
+  auto forward = [&] {
+    torch::NoGradGuard g;
+    std::vector<torch::Tensor> rows;
+    for (int64_t m = 0; m < ens.size(); ++m) rows.push_back(ens.member_rewards(m, images));
+    return torch::stack(rows);
+  };
+  auto expected = forward();
+  ASSERT_GT(expected.max().item<double>() - expected.min().item<double>(), 0.3);  // a real spread
+  for (int threads : {1, 2}) {
+    set_compute_threads(threads);
+    EXPECT_LT((ens.all_member_rewards(images, 16) - expected).abs().max().item<double>(), 2e-5) << threads;
+    auto batch1 = ens.all_member_rewards(images.slice(0, 0, 1), 1);
+    EXPECT_LT((batch1 - expected.slice(1, 0, 1)).abs().max().item<double>(), 2e-5) << threads;
+  }
+  for (std::string change : {"head bias", "conv1", "conv4"}) {
+    auto before = ens.all_member_rewards(images);
+    change_weights(ens, change);
+    auto after = ens.all_member_rewards(images);
+    EXPECT_GT((after - before).abs().mean().item<double>(), 0.02) << change;
+    EXPECT_LT((after - forward()).abs().max().item<double>(), 2e-5) << change;
+  }
+}
+
 TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
   if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   auto ens = spread_ensemble(96);
@@ -111,14 +151,7 @@ TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
   for (std::string change : {"head bias", "conv1", "conv4"}) {
     ens.set_inference_bf16(true);
     auto before = ens.all_member_rewards(images);
-    {
-      torch::NoGradGuard g;
-      for (auto& p : ens.parameters()) {
-        if (change == "head bias" && p.dim() == 1 && p.size(0) == 1) p.add_(0.5);
-        if (change == "conv1" && p.dim() == 4 && p.size(1) == 3) p.mul_(-1.0);
-        if (change == "conv4" && p.dim() == 4 && p.size(1) == 64) p.mul_(-1.0);
-      }
-    }
+    change_weights(ens, change);
     auto bf16_after = ens.all_member_rewards(images);
     ens.set_inference_bf16(false);  // drops the copy: the float reference
     auto f32_after = ens.all_member_rewards(images);

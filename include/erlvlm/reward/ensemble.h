@@ -15,7 +15,8 @@
 
 namespace erlvlm::reward {
 namespace kernels {
-class ImageNetsBf16;
+template <typename T>
+class ImageNets;
 }
 
 struct ImageRewardNetImpl : torch::nn::Module {
@@ -54,12 +55,13 @@ class RewardEnsemble {
   torch::Tensor all_member_rewards(const torch::Tensor& frames, int64_t batch = 256);
   torch::Tensor mean_rewards(const torch::Tensor& frames, int64_t batch = 256);
 
-  // Inference of the image CNN in bfloat16 (weights, activations; sums in float; every layer by
-  // hand, src/reward/conv_bf16_kernel.h): ~2.6x the float speed at batch 256 here
-  // (AVX512-BF16); rewards within 3e-3 of float (reward_infer_precision;
-  // tests/reward/ensemble_test.cc measures it). Training stays float:
-  // the bf16 copy of the weights follows every change of the float ones (optimiser steps, load).
-  // Throws where the CPU has no AVX512-BF16 (the hand-written kernels need it).
+  // The image CNN's inference (rewards of uint8 frames) runs every layer by hand
+  // (src/reward/conv_infer_kernel.h) where the CPU has AVX-512, in float, or with
+  // set_inference_bf16(true) in bfloat16 (weights, activations; sums in float): ~2.6x the float
+  // speed at batch 256 on an AVX512-BF16 CPU, rewards within 3e-3 of float
+  // (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float
+  // (torch's modules): the packed copy of the weights follows every change of the float ones
+  // (optimiser steps, load). bf16 throws where the CPU has no AVX512-BF16.
   void set_inference_bf16(bool on);
   bool inference_bf16() const { return bf16_; }
 
@@ -74,17 +76,21 @@ class RewardEnsemble {
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
   torch::Tensor input_buffer_;  // reused input of all_member_rewards (float or bf16)
-  // set_inference_bf16: every member's weights packed in bf16 for the hand-written nets, and per
-  // float parameter the (storage, version) they were packed from; any in-place change bumps a
-  // tensor's version, and the nets are packed again.
+  // The hand-written nets: every member's weights packed (in bf16 with set_inference_bf16), and
+  // per float parameter the (storage, version) they were packed from; any in-place change bumps
+  // a tensor's version, and the nets are packed again.
   bool bf16_ = false;
   std::vector<torch::Tensor> float_params_;
-  std::vector<std::pair<const void*, int64_t>> bf16_packed_from_;
-  std::shared_ptr<kernels::ImageNetsBf16> bf16_nets_;
-  const kernels::ImageNetsBf16& inference_nets();
-  // Every member's rewards of bf16 images [n,3,S,S] (channels-last) into columns
-  // [column, column + n) of out [E, N], on the calling thread.
-  void bf16_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column);
+  std::vector<std::pair<const void*, int64_t>> packed_from_;
+  std::shared_ptr<kernels::ImageNets<uint16_t>> bf16_nets_;
+  std::shared_ptr<kernels::ImageNets<float>> f32_nets_;
+  // Whether the image CNN's inference runs by hand on this CPU (in the precision set).
+  bool own_inference() const;
+  // Packs the nets of the precision set where a parameter changed since they were packed.
+  void pack_inference_nets();
+  // Every member's rewards of images [n,3,S,S] (channels-last, float or bf16 as set) into
+  // columns [column, column + n) of out [E, N], on the calling thread.
+  void own_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column);
 };
 
 // The image CNN's input: the frames of rows [first, first + count) of `images` (uint8

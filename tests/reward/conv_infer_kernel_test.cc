@@ -1,4 +1,4 @@
-#include "conv_bf16_kernel.h"
+#include "conv_infer_kernel.h"
 
 #include <gtest/gtest.h>
 #include <sys/mman.h>
@@ -15,33 +15,38 @@ struct Shape {
 };
 
 // Input memory that ends where an unreadable page begins: a read past the images faults.
+template <typename T>
 class GuardedImages {
  public:
   explicit GuardedImages(int64_t elements) {
     const size_t page = static_cast<size_t>(sysconf(_SC_PAGESIZE));
-    const size_t bytes = static_cast<size_t>(elements) * sizeof(uint16_t);
+    const size_t bytes = static_cast<size_t>(elements) * sizeof(T);
     size_ = (bytes + page - 1) / page * page + page;
     base_ = static_cast<char*>(mmap(nullptr, size_, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0));
     EXPECT_NE(base_, MAP_FAILED);
     EXPECT_EQ(mprotect(base_ + size_ - page, page, PROT_NONE), 0);
-    data_ = reinterpret_cast<uint16_t*>(base_ + size_ - page - bytes);
+    data_ = reinterpret_cast<T*>(base_ + size_ - page - bytes);
   }
   ~GuardedImages() { munmap(base_, size_); }
-  uint16_t* data() { return data_; }
+  T* data() { return data_; }
 
  private:
   char* base_ = nullptr;
   size_t size_ = 0;
-  uint16_t* data_ = nullptr;
+  T* data_ = nullptr;
 };
 
-// The kernel's output against torch's float convolution + ReLU of the same bf16-rounded values.
+// The kernel's output against torch's float convolution + ReLU of the same values (in bf16:
+// rounded to bf16).
+template <typename T>
 void expect_matches_torch(const Shape& s, int64_t images) {
+  constexpr bool bf16 = ConvRelu<T>::kBf16;
+  const auto dtype = bf16 ? torch::kBFloat16 : torch::kFloat32;
   SCOPED_TRACE("channels " + std::to_string(s.channels) + " kernel " + std::to_string(s.kernel) + " stride " +
                std::to_string(s.stride) + " " + std::to_string(s.height) + "x" + std::to_string(s.width) +
                " banks " + std::to_string(s.banks) + " filters " + std::to_string(s.filters));
   torch::manual_seed(s.channels * 100 + s.kernel * 10 + s.banks + s.filters);
-  auto x = torch::rand({images, s.channels, s.height, s.width}).to(torch::kBFloat16);
+  auto x = torch::rand({images, s.channels, s.height, s.width}).to(dtype);
   std::vector<torch::Tensor> weights, biases;
   std::vector<const float*> weight_ptrs, bias_ptrs;
   // Weights scaled by the fan-in so that every layer's outputs stay near 1.
@@ -52,54 +57,64 @@ void expect_matches_torch(const Shape& s, int64_t images) {
     weight_ptrs.push_back(weights.back().data_ptr<float>());
     bias_ptrs.push_back(biases.back().data_ptr<float>());
   }
-  ConvBf16 conv;
+  ConvRelu<T> conv;
   conv.pack(weight_ptrs, bias_ptrs, s.filters, s.channels, s.kernel, s.stride);
   ASSERT_EQ(conv.banks(), s.banks);
   const int64_t oh = conv.output_size(s.height), ow = conv.output_size(s.width);
   ASSERT_EQ(oh, (s.height - s.kernel) / s.stride + 1);
 
   auto nhwc = x.permute({0, 2, 3, 1}).contiguous();
-  GuardedImages input(nhwc.numel());
-  std::memcpy(input.data(), nhwc.data_ptr<at::BFloat16>(), nhwc.numel() * sizeof(uint16_t));
+  GuardedImages<T> input(nhwc.numel());
+  std::memcpy(input.data(), nhwc.data_ptr(), nhwc.numel() * sizeof(T));
   std::vector<torch::Tensor> outs;
-  std::vector<uint16_t*> out_ptrs;
+  std::vector<T*> out_ptrs;
   for (int64_t m = 0; m < s.banks; ++m) {
-    outs.push_back(torch::full({images, oh, ow, s.filters}, 7.0, torch::kBFloat16));  // all overwritten
-    out_ptrs.push_back(reinterpret_cast<uint16_t*>(outs.back().data_ptr<at::BFloat16>()));
+    outs.push_back(torch::full({images, oh, ow, s.filters}, 7.0, dtype));  // all overwritten
+    out_ptrs.push_back(static_cast<T*>(outs.back().data_ptr()));
   }
   conv.run(input.data(), images, s.height, s.width, out_ptrs.data());
 
   for (int64_t m = 0; m < s.banks; ++m) {
-    auto w = weights[m].to(torch::kBFloat16).to(torch::kFloat32);
-    auto b = biases[m].to(torch::kBFloat16).to(torch::kFloat32);
+    auto w = weights[m].to(dtype).to(torch::kFloat32);
+    auto b = biases[m].to(dtype).to(torch::kFloat32);
     auto expected = torch::conv2d(x.to(torch::kFloat32), w, b, s.stride).relu().permute({0, 2, 3, 1});
     auto got = outs[m].to(torch::kFloat32);
-    // The float sum rounded once to bf16: within half a bf16 step (2^-9 relative) plus float
-    // accumulation noise.
-    auto excess = (got - expected).abs() - (expected.abs() * std::ldexp(1.0, -8) + 1e-5);
+    // bf16: the float sum rounded once to bf16, within half a bf16 step (2^-9 relative); both:
+    // plus float accumulation noise (the sums in another order).
+    auto excess = (got - expected).abs() - (expected.abs() * (bf16 ? std::ldexp(1.0, -8) : 1e-5) + 1e-5);
     EXPECT_LE(excess.max().item<double>(), 0.0) << "bank " << m;
     EXPECT_GT((expected > 0).to(torch::kFloat32).mean().item<double>(), 0.2);  // ReLU not all zero
     EXPECT_EQ((got < 0).sum().item<int64_t>(), 0);
   }
 }
 
+// The reward CNN's conv1 (3 channels, 5x5, stride 3; rows of 15 inputs: a half pair in bf16)
+// for three members at once, then conv2-conv4 as the 224 px net has them (16/32/64 channels into
+// 32/64/128 filters; rows of 36, 17 and 8 outputs: full passes and tails). Then even and odd
+// row lengths, widths that leave every tail length after the passes, non-square images, bank
+// counts around the kernel's group of 4 blocks, and banks of several blocks.
+template <typename T>
+void expect_every_shape_matches_torch() {
+  expect_matches_torch<T>({3, 5, 3, 56, 56, 3}, 3);
+  expect_matches_torch<T>({16, 3, 2, 74, 74, 1, 32}, 2);
+  expect_matches_torch<T>({32, 3, 2, 36, 36, 1, 64}, 2);
+  expect_matches_torch<T>({64, 3, 2, 17, 17, 1, 128}, 2);
+  expect_matches_torch<T>({1, 3, 1, 13, 29, 1}, 2);
+  expect_matches_torch<T>({2, 3, 2, 20, 35, 2}, 2);
+  expect_matches_torch<T>({4, 2, 1, 9, 17, 4}, 2);
+  expect_matches_torch<T>({3, 5, 3, 26, 41, 5}, 1);
+  expect_matches_torch<T>({5, 3, 1, 7, 30, 2, 48}, 2);  // 6 blocks: a pass of 4 and one of 2
+  expect_matches_torch<T>({6, 2, 1, 5, 16, 1, 80}, 1);  // 5 blocks: 4 and 1
+}
+
 TEST(ConvBf16, MatchesTorchOnTheNetsShapesAndOthers) {
-  if (!cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
-  // The reward CNN's conv1 (3 channels, 5x5, stride 3; rows of 15 inputs: a half pair) for
-  // three members at once, then conv2-conv4 as the 224 px net has them (16/32/64 channels into
-  // 32/64/128 filters; rows of 36, 17 and 8 outputs: full passes and tails). Then even and odd
-  // row lengths, widths that leave every tail length after the passes, non-square images, bank
-  // counts around the kernel's group of 4 blocks, and banks of several blocks.
-  expect_matches_torch({3, 5, 3, 56, 56, 3}, 3);
-  expect_matches_torch({16, 3, 2, 74, 74, 1, 32}, 2);
-  expect_matches_torch({32, 3, 2, 36, 36, 1, 64}, 2);
-  expect_matches_torch({64, 3, 2, 17, 17, 1, 128}, 2);
-  expect_matches_torch({1, 3, 1, 13, 29, 1}, 2);
-  expect_matches_torch({2, 3, 2, 20, 35, 2}, 2);
-  expect_matches_torch({4, 2, 1, 9, 17, 4}, 2);
-  expect_matches_torch({3, 5, 3, 26, 41, 5}, 1);
-  expect_matches_torch({5, 3, 1, 7, 30, 2, 48}, 2);  // 6 blocks: a pass of 4 and one of 2
-  expect_matches_torch({6, 2, 1, 5, 16, 1, 80}, 1);  // 5 blocks: 4 and 1
+  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  expect_every_shape_matches_torch<uint16_t>();
+}
+
+TEST(ConvF32, MatchesTorchOnTheNetsShapesAndOthers) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX-512 on this CPU";
+  expect_every_shape_matches_torch<float>();
 }
 
 TEST(ConvBf16, RefusesToRunUnpackedOrBadShapes) {

@@ -1,0 +1,282 @@
+#include "conv_infer_kernel.h"
+
+#include <immintrin.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "conv_shape.h"
+#include "erlvlm/core/error.h"
+
+namespace erlvlm::reward::kernels {
+
+namespace {
+constexpr int64_t kMaxGroup = 4;  // blocks of 16 filters per pass
+
+// Output pixels of a row per pass for M blocks: M x P accumulators + M weights fit the 32
+// registers.
+constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : 12; }
+
+// Both precisions' loops carry the bf16 target: the float ones use no bf16 instruction (GCC
+// emits those only from their intrinsics) and run on CPUs without it.
+#define ERLVLM_INFER_TARGET __attribute__((target("avx512f,avx512bw,avx512bf16")))
+
+float bf16_value(uint16_t bits) {
+  const uint32_t u = static_cast<uint32_t>(bits) << 16;
+  float f;
+  std::memcpy(&f, &u, sizeof f);
+  return f;
+}
+float value(uint16_t bits) { return bf16_value(bits); }
+float value(float f) { return f; }
+// A weight as the precision keeps it.
+template <typename T>
+float kept(float w) {
+  if constexpr (ConvRelu<T>::kBf16) return bf16_value(bf16_bits(w));
+  else return w;
+}
+
+struct Geometry {
+  int64_t row_stride;    // elements from one input row to the next
+  int64_t pixel_step;    // elements from one output pixel's input window to the next
+  int64_t kernel;        // kernel rows
+  int64_t full_units;    // whole units (inputs, or bf16 input pairs) per kernel row
+  int64_t row_units;     // full_units, plus a half pair (a last, single input) for odd bf16 rows
+  int64_t blocks;        // blocks of 16 filters in the weight layout
+  int64_t out_stride;    // output elements from one pixel to the next (the bank's filters)
+};
+
+template <typename T>
+using Unit = std::conditional_t<ConvRelu<T>::kBf16, uint32_t, float>;
+
+// P output pixels of one row, blocks b0..b0+M-1: each input unit is broadcast once and
+// multiplied with every block's 16 filters. out[b] points at block b's first output pixel
+// of the row's pass.
+template <typename T, int M, int P>
+ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
+    const T* window, const Geometry& g, const Unit<T>* units, const float* bias, int64_t b0, T* const* out,
+    int64_t out_offset) {
+  __m512 acc[P][M];
+#pragma GCC unroll 12
+  for (int i = 0; i < P; ++i)
+#pragma GCC unroll 4
+    for (int m = 0; m < M; ++m) acc[i][m] = _mm512_loadu_ps(bias + 16 * (b0 + m));
+  for (int64_t ky = 0; ky < g.kernel; ++ky) {
+    const T* row = window + ky * g.row_stride;
+    const Unit<T>* w = units + (ky * g.row_units * g.blocks + b0) * 16;
+    for (int64_t u = 0; u < g.row_units; ++u, w += g.blocks * 16) {
+      if constexpr (ConvRelu<T>::kBf16) {
+        __m512bh wv[M];
+#pragma GCC unroll 4
+        for (int m = 0; m < M; ++m) wv[m] = (__m512bh)_mm512_loadu_si512(w + 16 * m);
+        const bool half = u == g.full_units;  // only the row's last input: never read past it
+#pragma GCC unroll 12
+        for (int i = 0; i < P; ++i) {
+          const uint16_t* at = row + i * g.pixel_step + 2 * u;
+          uint32_t pair;
+          if (half) pair = at[0];
+          else std::memcpy(&pair, at, sizeof pair);
+          const __m512bh a = (__m512bh)_mm512_set1_epi32(static_cast<int>(pair));
+#pragma GCC unroll 4
+          for (int m = 0; m < M; ++m) acc[i][m] = _mm512_dpbf16_ps(acc[i][m], a, wv[m]);
+        }
+      } else {
+        __m512 wv[M];
+#pragma GCC unroll 4
+        for (int m = 0; m < M; ++m) wv[m] = _mm512_loadu_ps(w + 16 * m);
+#pragma GCC unroll 12
+        for (int i = 0; i < P; ++i) {
+          const __m512 a = _mm512_set1_ps(row[i * g.pixel_step + u]);
+#pragma GCC unroll 4
+          for (int m = 0; m < M; ++m) acc[i][m] = _mm512_fmadd_ps(a, wv[m], acc[i][m]);
+        }
+      }
+    }
+  }
+  const __m512 zero = _mm512_setzero_ps();
+#pragma GCC unroll 12
+  for (int i = 0; i < P; ++i)
+#pragma GCC unroll 4
+    for (int m = 0; m < M; ++m) {
+      T* at = out[b0 + m] + out_offset + g.out_stride * i;
+      if constexpr (ConvRelu<T>::kBf16) {
+        const __m256bh r = _mm512_cvtneps_pbh(_mm512_max_ps(acc[i][m], zero));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(at), (__m256i)r);
+      } else {
+        _mm512_storeu_ps(at, _mm512_max_ps(acc[i][m], zero));
+      }
+    }
+}
+
+// The last `count` (< P) pixels of a row, in one pass of exactly that many.
+template <typename T, int M, int P>
+ERLVLM_INFER_TARGET void conv_tail(int64_t count, const T* window, const Geometry& g, const Unit<T>* units,
+                                   const float* bias, int64_t b0, T* const* out, int64_t out_offset) {
+  if constexpr (P > 0) {
+    if (count == P) return conv_block<T, M, P>(window, g, units, bias, b0, out, out_offset);
+    conv_tail<T, M, P - 1>(count, window, g, units, bias, b0, out, out_offset);
+  }
+}
+
+template <typename T, int M>
+ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, int64_t width, int64_t channels,
+                                   int64_t stride, const Geometry& g, const Unit<T>* units, const float* bias,
+                                   int64_t b0, T* const* out) {
+  constexpr int P = pixels_per_pass(M);
+  const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
+  for (int64_t img = 0; img < n; ++img)
+    for (int64_t oy = 0; oy < oh; ++oy) {
+      const T* row = images + ((img * height + oy * stride) * width) * channels;
+      const int64_t out_row = (img * oh + oy) * ow * g.out_stride;
+      int64_t ox = 0;
+      for (; ox + P <= ow; ox += P)
+        conv_block<T, M, P>(row + ox * g.pixel_step, g, units, bias, b0, out, out_row + g.out_stride * ox);
+      if (ox < ow)
+        conv_tail<T, M, P - 1>(ow - ox, row + ox * g.pixel_step, g, units, bias, b0, out,
+                               out_row + g.out_stride * ox);
+    }
+}
+#undef ERLVLM_INFER_TARGET
+}  // namespace
+
+bool inference_kernels_available(bool bf16) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512bw")) return false;
+  return !bf16 || __builtin_cpu_supports("avx512bf16");
+#else
+  (void)bf16;
+  return false;
+#endif
+}
+
+template <typename T>
+void ConvRelu<T>::pack(const std::vector<const float*>& weights, const std::vector<const float*>& biases,
+                       int64_t filters, int64_t channels, int64_t kernel, int64_t stride) {
+  if (weights.empty() || weights.size() != biases.size() || filters < 16 || filters % 16 != 0 || channels < 1 ||
+      kernel < 1 || stride < 1)
+    throw Error("internal: bad inference convolution shape");
+  filters_ = filters, channels_ = channels, kernel_ = kernel, stride_ = stride;
+  banks_ = static_cast<int64_t>(weights.size());
+  const int64_t blocks = banks_ * filters / 16;
+  const int64_t row_inputs = kernel * channels, row_units = kBf16 ? (row_inputs + 1) / 2 : row_inputs;
+  units_.assign(kernel * row_units * blocks * 16, 0);
+  bias_.assign(blocks * 16, 0.0f);
+  for (int64_t bank = 0; bank < banks_; ++bank)
+    for (int64_t f = 0; f < filters; ++f) {
+      const int64_t lane = bank * filters + f;  // = block * 16 + filter within the block
+      bias_[lane] = kept<T>(biases[bank][f]);
+      // Input j of a kernel row: pixel kx = j / channels, channel j % channels.
+      auto weight = [&](int64_t ky, int64_t j) {
+        return weights[bank][((f * channels + j % channels) * kernel + ky) * kernel + j / channels];
+      };
+      for (int64_t ky = 0; ky < kernel; ++ky)
+        for (int64_t u = 0; u < row_units; ++u) {
+          auto& slot = units_[(ky * row_units + u) * blocks * 16 + lane];
+          if constexpr (kBf16) {
+            uint32_t pair = static_cast<uint32_t>(bf16_bits(weight(ky, 2 * u)));
+            if (2 * u + 1 < row_inputs) pair |= static_cast<uint32_t>(bf16_bits(weight(ky, 2 * u + 1))) << 16;
+            slot = pair;
+          } else {
+            slot = weight(ky, u);
+          }
+        }
+    }
+}
+
+template <typename T>
+int64_t ConvRelu<T>::output_size(int64_t input_size) const { return conv_output_size(input_size, kernel_, stride_); }
+
+template <typename T>
+void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width, T* const* out) const {
+  if (banks_ == 0) throw Error("internal: inference convolution not packed");
+  if (output_size(height) < 1 || output_size(width) < 1) throw Error("internal: image smaller than the kernel");
+  const int64_t row_inputs = kernel_ * channels_, blocks = banks_ * filters_ / 16, per_bank = filters_ / 16;
+  const int64_t full_units = kBf16 ? row_inputs / 2 : row_inputs, row_units = kBf16 ? (row_inputs + 1) / 2 : row_inputs;
+  const Geometry g{width * channels_, stride_ * channels_, kernel_, full_units, row_units, blocks, filters_};
+  // Each block's first output element; reused, as this runs for every layer of every image.
+  thread_local std::vector<T*> block_out;
+  block_out.resize(blocks);
+  for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
+  for (int64_t b0 = 0; b0 < blocks; b0 += kMaxGroup) {
+    const int64_t group = std::min(kMaxGroup, blocks - b0);
+    auto rows = group == 4 ? conv_rows<T, 4> : group == 3 ? conv_rows<T, 3> : group == 2 ? conv_rows<T, 2> : conv_rows<T, 1>;
+    rows(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
+  }
+}
+
+template <typename T>
+void ImageNets<T>::pack(const std::vector<Member>& members, int64_t image_size) {
+  if (members.empty() || members[0].convs.empty()) throw Error("internal: no inference nets to pack");
+  const auto& shape = members[0].convs;
+  std::vector<const float*> weights, biases;
+  for (const auto& m : members) {
+    if (m.convs.size() != shape.size()) throw Error("internal: inference nets of different depths");
+    weights.push_back(m.convs[0].weight);
+    biases.push_back(m.convs[0].bias);
+  }
+  first_.pack(weights, biases, shape[0].filters, shape[0].channels, shape[0].kernel, shape[0].stride);
+  int64_t side = first_.output_size(image_size);
+  rest_.assign(members.size(), {});
+  for (size_t m = 0; m < members.size(); ++m)
+    for (size_t l = 1; l < shape.size(); ++l) {
+      const auto& layer = members[m].convs[l];
+      rest_[m].emplace_back();
+      rest_[m].back().pack({layer.weight}, {layer.bias}, layer.filters, layer.channels, layer.kernel, layer.stride);
+      if (m == 0) side = rest_[m].back().output_size(side);
+    }
+  if (side < 1) throw Error("internal: image too small for the inference nets");
+  image_size_ = image_size;
+  // The head reads the last activations channels-last: its weights reordered from torch's
+  // flatten order (channel, y, x) to (y, x, channel).
+  const int64_t channels = shape.back().filters, plane = side * side;
+  heads_.assign(members.size(), std::vector<float>(channels * plane));
+  head_bias_.assign(members.size(), 0.0f);
+  for (size_t m = 0; m < members.size(); ++m) {
+    for (int64_t c = 0; c < channels; ++c)
+      for (int64_t q = 0; q < plane; ++q)
+        heads_[m][q * channels + c] = kept<T>(members[m].head_weight[c * plane + q]);
+    head_bias_[m] = kept<T>(members[m].head_bias);
+  }
+}
+
+template <typename T>
+void ImageNets<T>::rewards(const T* images, int64_t n, int64_t size, float* out, int64_t member_stride) const {
+  if (heads_.empty()) throw Error("internal: inference nets not packed");
+  if (size != image_size_)
+    throw Error("internal: inference nets packed for " + std::to_string(image_size_) + " px images, given " +
+                std::to_string(size));
+  const int64_t members = static_cast<int64_t>(heads_.size());
+  // One image's activations, reused from call to call on this thread (fresh pages are dear).
+  thread_local std::vector<T> first, ping, pong;
+  const int64_t side1 = first_.output_size(size);
+  first.resize(static_cast<size_t>(members * side1 * side1 * first_.filters()));
+  std::vector<T*> first_out(members);
+  for (int64_t m = 0; m < members; ++m) first_out[m] = first.data() + m * side1 * side1 * first_.filters();
+  for (int64_t i = 0; i < n; ++i) {
+    first_.run(images + i * size * size * first_.channels(), 1, size, size, first_out.data());
+    for (int64_t m = 0; m < members; ++m) {
+      const T* in = first_out[m];
+      int64_t side = side1;
+      for (const auto& layer : rest_[m]) {
+        auto& next = in == ping.data() ? pong : ping;
+        const int64_t out_side = layer.output_size(side);
+        next.resize(static_cast<size_t>(out_side * out_side * layer.filters()));
+        T* dst = next.data();
+        layer.run(in, 1, side, side, &dst);
+        in = dst, side = out_side;
+      }
+      const auto& w = heads_[m];
+      float sum = 0.0f;
+      for (size_t k = 0; k < w.size(); ++k) sum += value(in[k]) * w[k];
+      out[m * member_stride + i] = std::tanh(sum + head_bias_[m]);
+    }
+  }
+}
+
+template class ConvRelu<uint16_t>;
+template class ConvRelu<float>;
+template class ImageNets<uint16_t>;
+template class ImageNets<float>;
+
+}  // namespace erlvlm::reward::kernels

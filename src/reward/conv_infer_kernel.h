@@ -1,0 +1,98 @@
+#pragma once
+// The image CNN's inference by hand, in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two
+// products per float lane) or in float (AVX-512 FMAs). oneDNN's kernels ran conv1 (3 input
+// channels) at a fraction of the machine's speed and the later layers at about half of what
+// these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s a core in bf16, against 422
+// for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer broadcasts each input (a pair
+// of them in bf16) once against up to 64 filters, accumulates in float, and fuses the bias and
+// the ReLU into the store. A torch-free translation unit: the AVX-512 code is compiled per
+// function (target attributes) and reached only where the CPU has what the precision needs
+// (inference_kernels_available).
+#include <cstdint>
+#include <cstring>
+#include <type_traits>
+#include <vector>
+
+namespace erlvlm::reward::kernels {
+
+// float -> bfloat16 bits, rounded to nearest even (as c10::BFloat16; inputs here are finite).
+inline uint16_t bf16_bits(float f) {
+  uint32_t u;
+  std::memcpy(&u, &f, sizeof u);
+  return static_cast<uint16_t>((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
+}
+
+// Whether this CPU runs the kernels of one precision: bf16 needs AVX512-BF16, float AVX-512F
+// and BW (every AVX-512 server CPU since 2017 has both).
+bool inference_kernels_available(bool bf16);
+
+// The element type of a precision's images and activations: bfloat16 bits (uint16_t) or float.
+// A convolution without padding, max(conv + bias, 0), over channels-last images, for one or
+// more banks of filters that read the same input (the members' conv1 all read the frame: one
+// pass computes them all).
+template <typename T>
+class ConvRelu {
+  static_assert(std::is_same_v<T, uint16_t> || std::is_same_v<T, float>, "bf16 bits or float");
+
+ public:
+  static constexpr bool kBf16 = std::is_same_v<T, uint16_t>;
+  // weights[b]: bank b's float weights [filters, channels, kernel, kernel] (torch's layout,
+  // contiguous), biases[b]: [filters]; filters a multiple of 16. Rounded to bfloat16 in bf16.
+  void pack(const std::vector<const float*>& weights, const std::vector<const float*>& biases, int64_t filters,
+            int64_t channels, int64_t kernel, int64_t stride);
+  int64_t banks() const { return banks_; }
+  int64_t filters() const { return filters_; }
+  int64_t channels() const { return channels_; }
+  int64_t output_size(int64_t input_size) const;
+
+  // `images`: n images [height, width, channels], contiguous; out[b]: bank b's n x [oh, ow,
+  // filters]. Runs on the calling thread.
+  void run(const T* images, int64_t n, int64_t height, int64_t width, T* const* out) const;
+
+ private:
+  int64_t filters_ = 0, channels_ = 0, kernel_ = 0, stride_ = 0, banks_ = 0;
+  // [kernel row][unit][block of 16 filters][filter]. In float a unit is one input of the row
+  // (kx-major, channels inner, as the images lie); in bf16 it is a pair of consecutive inputs,
+  // their two bf16 weights in one word, and a row of odd length ends with a half pair whose
+  // upper weight is 0. Block k is bank k / (filters / 16).
+  std::vector<std::conditional_t<kBf16, uint32_t, float>> units_;
+  std::vector<float> bias_;  // [block][filter], bf16-rounded in bf16
+};
+using ConvBf16 = ConvRelu<uint16_t>;
+using ConvF32 = ConvRelu<float>;
+
+// The whole image reward net of every ensemble member (ImageRewardNet's layers: convolutions
+// with ReLU, then the linear head and tanh), one image at a time so that each image's
+// activations stay in the core's cache.
+template <typename T>
+class ImageNets {
+ public:
+  struct Layer {
+    const float* weight;  // [filters, channels, kernel, kernel]
+    const float* bias;    // [filters]
+    int64_t filters, channels, kernel, stride;
+  };
+  struct Member {
+    std::vector<Layer> convs;  // in order; every member's have the same shapes
+    const float* head_weight;  // [filters * s * s] in torch's flatten order (channel-major)
+    float head_bias;
+  };
+  // For square images of `image_size` pixels (the head's input size follows from it).
+  void pack(const std::vector<Member>& members, int64_t image_size);
+  int64_t members() const { return static_cast<int64_t>(heads_.size()); }
+
+  // Every member's reward of n images [size, size, 3] (channels-last): member m's reward of
+  // image i into out[m * member_stride + i]. Runs on the calling thread.
+  void rewards(const T* images, int64_t n, int64_t size, float* out, int64_t member_stride) const;
+
+ private:
+  ConvRelu<T> first_;                           // conv1 of all members (one bank each)
+  std::vector<std::vector<ConvRelu<T>>> rest_;  // [member][layer]
+  std::vector<std::vector<float>> heads_;       // [member]: channels-last order, bf16-rounded in bf16
+  std::vector<float> head_bias_;
+  int64_t image_size_ = 0;
+};
+using ImageNetsBf16 = ImageNets<uint16_t>;
+using ImageNetsF32 = ImageNets<float>;
+
+}  // namespace erlvlm::reward::kernels
