@@ -48,7 +48,7 @@ struct Geometry {
 };
 
 template <typename T>
-using Unit = std::conditional_t<ConvRelu<T>::kBf16, uint32_t, float>;
+using Unit = typename ConvRelu<T>::Unit;
 
 // P output pixels of one row, blocks b0..b0+M-1: each input unit is broadcast once and
 // multiplied with every block's 16 filters. out[b] points at block b's first output pixel
@@ -159,7 +159,7 @@ void ConvRelu<T>::pack(const std::vector<const float*>& weights, const std::vect
   filters_ = filters, channels_ = channels, kernel_ = kernel, stride_ = stride;
   banks_ = static_cast<int64_t>(weights.size());
   const int64_t blocks = banks_ * filters / 16;
-  const int64_t row_inputs = kernel * channels, row_units = kBf16 ? (row_inputs + 1) / 2 : row_inputs;
+  const int64_t row_inputs = kernel * channels, row_units = units_per_row(row_inputs);
   units_.assign(kernel * row_units * blocks * 16, 0);
   bias_.assign(blocks * 16, 0.0f);
   for (int64_t bank = 0; bank < banks_; ++bank)
@@ -192,8 +192,9 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   if (banks_ == 0) throw Error("internal: inference convolution not packed");
   if (output_size(height) < 1 || output_size(width) < 1) throw Error("internal: image smaller than the kernel");
   const int64_t row_inputs = kernel_ * channels_, blocks = banks_ * filters_ / 16, per_bank = filters_ / 16;
-  const int64_t full_units = kBf16 ? row_inputs / 2 : row_inputs, row_units = kBf16 ? (row_inputs + 1) / 2 : row_inputs;
-  const Geometry g{width * channels_, stride_ * channels_, kernel_, full_units, row_units, blocks, filters_};
+  const int64_t full_units = kBf16 ? row_inputs / 2 : row_inputs;  // without a half pair
+  const Geometry g{width * channels_, stride_ * channels_, kernel_, full_units, units_per_row(row_inputs), blocks,
+                   filters_};
   // Each block's first output element; reused, as this runs for every layer of every image.
   thread_local std::vector<T*> block_out;
   block_out.resize(blocks);

@@ -36,6 +36,10 @@ class ConvRelu {
 
  public:
   static constexpr bool kBf16 = std::is_same_v<T, uint16_t>;
+  // A unit of the packed weights (see units_): one float, or a bf16 pair in one word.
+  using Unit = std::conditional_t<kBf16, uint32_t, float>;
+  // Units per kernel row of `inputs` inputs, counting a bf16 half pair.
+  static constexpr int64_t units_per_row(int64_t inputs) { return kBf16 ? (inputs + 1) / 2 : inputs; }
   // weights[b]: bank b's float weights [filters, channels, kernel, kernel] (torch's layout,
   // contiguous), biases[b]: [filters]; filters a multiple of 16. Rounded to bfloat16 in bf16.
   void pack(const std::vector<const float*>& weights, const std::vector<const float*>& biases, int64_t filters,
@@ -55,7 +59,7 @@ class ConvRelu {
   // (kx-major, channels inner, as the images lie); in bf16 it is a pair of consecutive inputs,
   // their two bf16 weights in one word, and a row of odd length ends with a half pair whose
   // upper weight is 0. Block k is bank k / (filters / 16).
-  std::vector<std::conditional_t<kBf16, uint32_t, float>> units_;
+  std::vector<Unit> units_;
   std::vector<float> bias_;  // [block][filter], bf16-rounded in bf16
 };
 using ConvBf16 = ConvRelu<uint16_t>;
