@@ -78,13 +78,14 @@ void BM_Inference(benchmark::State& state) {
   state.counters["images/s"] = benchmark::Counter(static_cast<double>(batch), benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// One layer of the 224 px net's inference by hand, one image. Args: the layer (1-4; conv1
-// computes the 3 members' filters at once, as inference does), bf16 (1) or float (0).
+// One layer of the 224 px net by hand, one image. Args: the layer (0: conv1 of one member, as a
+// float fit runs it; 1: conv1 of the 3 members' filters at once, as inference does; 2-4),
+// bf16 (1) or float (0).
 template <typename T>
 void run_conv_layer(benchmark::State& state) {
   struct Shape { int64_t channels, filters, kernel, stride, input, banks; };
-  const Shape shapes[] = {{3, 16, 5, 3, 224, 3}, {16, 32, 3, 2, 74, 1}, {32, 64, 3, 2, 36, 1}, {64, 128, 3, 2, 17, 1}};
-  const Shape s = shapes[state.range(0) - 1];
+  const Shape shapes[] = {{3, 16, 5, 3, 224, 1}, {3, 16, 5, 3, 224, 3}, {16, 32, 3, 2, 74, 1}, {32, 64, 3, 2, 36, 1}, {64, 128, 3, 2, 17, 1}};
+  const Shape s = shapes[state.range(0)];
   const auto dtype = kernels::ConvRelu<T>::kBf16 ? torch::kBFloat16 : torch::kFloat32;
   torch::manual_seed(2);
   auto weights = torch::randn({s.banks, s.filters, s.channels, s.kernel, s.kernel}) * 0.05;
@@ -144,7 +145,7 @@ void BM_ConvWeightGrad(benchmark::State& state) {
 
 BENCHMARK(BM_ConvWeightGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
-BENCHMARK(BM_ConvLayer)->ArgNames({"layer", "bf16"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
+BENCHMARK(BM_ConvLayer)->ArgNames({"layer", "bf16"})->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1}})
     ->Unit(benchmark::kMicrosecond)->UseRealTime();
 BENCHMARK(BM_FitStep)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})->Unit(benchmark::kMillisecond)->UseRealTime()->MinTime(5);
 BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})

@@ -14,7 +14,7 @@ namespace {
 
 struct Image {
   const float* x;   // one image [height][width][channels]
-  const float* dy;  // its output gradient [oh][ow][filters]
+  const float* dy;  // its output gradient from output row oy0 on: [oy1 - oy0][ow][filters]
   int64_t oh, ow, row_stride, pixel_step, filters;
 };
 
@@ -31,7 +31,7 @@ __attribute__((target("avx512f"))) void accumulate(const Image& im, int64_t oy0,
     for (int m = 0; m < M; ++m) acc[r][m] = _mm512_loadu_ps(acc_rows + r * im.filters + 16 * (b0 + m));
   for (int64_t oy = oy0; oy < oy1; ++oy) {
     const float* xrow = im.x + oy * im.row_stride + offset;
-    const float* dyrow = im.dy + oy * im.ow * im.filters + 16 * b0;
+    const float* dyrow = im.dy + (oy - oy0) * im.ow * im.filters + 16 * b0;
     for (int64_t ox = 0; ox < im.ow; ++ox) {
       __m512 g[M];
 #pragma GCC unroll 4
@@ -78,6 +78,19 @@ __attribute__((target("avx512f"))) void add_rows(const float* dy, int64_t pixels
     _mm512_storeu_ps(db + f, s);
   }
 }
+// The gradient through a ReLU, of `count` values (a multiple of 16: whole rows of filters): dy
+// where the ReLU's output is positive (or NaN, as torch's threshold_backward), 0 elsewhere; into
+// `to`, and into `also` when given.
+__attribute__((target("avx512f"))) void relu_gradient(const float* dy, const float* relu_out, int64_t count,
+                                                      float* to, float* also) {
+  const __m512 zero = _mm512_setzero_ps();
+  for (int64_t i = 0; i < count; i += 16) {
+    const __mmask16 pass = _mm512_cmp_ps_mask(_mm512_loadu_ps(relu_out + i), zero, _CMP_NLE_UQ);
+    const __m512 g = _mm512_maskz_loadu_ps(pass, dy + i);
+    _mm512_storeu_ps(to + i, g);
+    if (also) _mm512_storeu_ps(also + i, g);
+  }
+}
 }  // namespace
 
 bool conv_weight_grad_available() {
@@ -89,7 +102,8 @@ bool conv_weight_grad_available() {
 }
 
 void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height, int64_t width, int64_t channels,
-                      int64_t filters, int64_t kernel, int64_t stride, float* dw, float* db) {
+                      int64_t filters, int64_t kernel, int64_t stride, float* dw, float* db, const float* relu_out,
+                      float* relu_dy) {
   if (!conv_weight_grad_available()) throw Error("internal: the convolution gradient kernel needs AVX-512F");
   if (filters < 16 || filters % 16 != 0 || channels < 1 || kernel < 1 || stride < 1)
     throw Error("internal: bad convolution gradient shape");
@@ -105,17 +119,25 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   // A band of output rows at a time (~64 pixels): its output gradient and input rows stay in
   // the core's first-level cache for every tile; whole images did not for conv1 (950 KB).
   const int64_t band = std::max<int64_t>(1, 64 / ow);
+  // With a ReLU, a band's gradient through it is made once, into a buffer the band's tiles read.
+  thread_local std::vector<float> band_dy;
+  if (relu_out) band_dy.resize(static_cast<size_t>(band * ow * filters));
   std::fill(db, db + filters, 0.0f);
   for (int64_t i = 0; i < n; ++i) {
-    const Image im{x + i * height * width * channels, dy + i * oh * ow * filters, oh, ow,
-                   stride * width * channels, stride * channels, filters};
     for (int64_t oy0 = 0; oy0 < oh; oy0 += band) {
-      const int64_t oy1 = std::min(oh, oy0 + band);
+      const int64_t oy1 = std::min(oh, oy0 + band), at = (i * oh + oy0) * ow * filters, count = (oy1 - oy0) * ow * filters;
+      const float* band_grad = dy + at;
+      if (relu_out) {
+        relu_gradient(dy + at, relu_out + at, count, band_dy.data(), relu_dy ? relu_dy + at : nullptr);
+        band_grad = band_dy.data();
+      }
+      const Image im{x + i * height * width * channels, band_grad, oh, ow, stride * width * channels, stride * channels,
+                     filters};
       for (int64_t ky = 0; ky < kernel; ++ky)
         for (int64_t j0 = 0; j0 < row_len; j0 += tile)
           for (int64_t b0 = 0; b0 < blocks; b0 += group)
             fn(im, oy0, oy1, ky * width * channels + j0, b0, sums.data() + (ky * row_len + j0) * filters);
-      add_rows(im.dy + oy0 * ow * filters, (oy1 - oy0) * ow, filters, db);  // the band, still cached
+      add_rows(band_grad, (oy1 - oy0) * ow, filters, db);  // the band, still cached
     }
   }
   for (int64_t k = 0; k < inputs; ++k)

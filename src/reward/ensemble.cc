@@ -41,42 +41,67 @@ void fanin_init(torch::nn::Conv2d& conv) {
   w.uniform_(-bound, bound);
   conv->bias.zero_();
 }
-// A training convolution (float, channels-last, no padding) whose weight and bias gradients
-// come from conv_grad_kernel.h; its forward and input gradient are oneDNN's, as before.
-struct ConvWithOwnWeightGrad : torch::autograd::Function<ConvWithOwnWeightGrad> {
-  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x,
+// A training convolution with its ReLU, max(conv(x) + bias, 0), float, channels-last, no
+// padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
+// store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient
+// oneDNN's. oneDNN's forward plus a separate in-place ReLU took ~1/3 more time here.
+struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
+  static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
                                const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
-    ctx->save_for_backward({x, weight});
+    const auto x = x_in.contiguous(torch::MemoryFormat::ChannelsLast);
+    const int64_t n = x.size(0), channels = x.size(1), height = x.size(2), width = x.size(3);
+    const int64_t filters = weight.size(0), kernel = weight.size(2);
+    // Packed per call: the weights change at every optimiser step (a few hundred KB to copy).
+    const auto w = weight.detach().contiguous(), b = bias.detach().contiguous();
+    kernels::ConvF32 conv;
+    conv.pack({w.data_ptr<float>()}, {b.data_ptr<float>()}, filters, channels, kernel, stride);
+    const int64_t oh = conv.output_size(height), ow = conv.output_size(width);
+    auto out = torch::empty({n, filters, oh, ow}, x.options().memory_format(torch::MemoryFormat::ChannelsLast));
+    const float* in = x.data_ptr<float>();
+    float* to = out.data_ptr<float>();
+    // An image at a time, so that its input stays cached across the passes over the filters.
+    at::parallel_for(0, n, 1, [&](int64_t lo, int64_t hi) {
+      for (int64_t i = lo; i < hi; ++i) {
+        float* image_out = to + i * oh * ow * filters;
+        conv.run(in + i * height * width * channels, 1, height, width, &image_out);
+      }
+    });
+    ctx->save_for_backward({x, weight, out});
     ctx->saved_data["stride"] = stride;
-    return torch::conv2d(x, weight, bias, stride);
+    return out;
   }
   static torch::autograd::variable_list backward(torch::autograd::AutogradContext* ctx,
                                                  torch::autograd::variable_list grads) {
     const auto saved = ctx->get_saved_variables();
-    const auto x = saved[0].contiguous(torch::MemoryFormat::ChannelsLast), weight = saved[1];
+    const auto &x = saved[0], &weight = saved[1], &out = saved[2];
     const int64_t stride = ctx->saved_data["stride"].toInt();
-    const auto dy = grads[0].contiguous(torch::MemoryFormat::ChannelsLast);
-    torch::Tensor dx;
-    if (ctx->needs_input_grad(0))
-      dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
-                                                {0, 0}, 1, {true, false, false}));
+    const auto g = grads[0].contiguous(torch::MemoryFormat::ChannelsLast);
+    // The gradient through the ReLU comes out of the weight-gradient kernel, for the input's.
+    const bool input_grad = ctx->needs_input_grad(0);
+    torch::Tensor dy;
+    if (input_grad) dy = torch::empty_like(g);
     auto dw = torch::empty(weight.sizes(), weight.options().memory_format(torch::MemoryFormat::ChannelsLast));
     auto db = torch::empty({weight.size(0)}, weight.options());
-    kernels::conv_weight_grad(x.data_ptr<float>(), dy.data_ptr<float>(), x.size(0), x.size(2), x.size(3), x.size(1),
-                              weight.size(0), weight.size(2), stride, dw.data_ptr<float>(), db.data_ptr<float>());
+    kernels::conv_weight_grad(x.data_ptr<float>(), g.data_ptr<float>(), x.size(0), x.size(2), x.size(3), x.size(1),
+                              weight.size(0), weight.size(2), stride, dw.data_ptr<float>(), db.data_ptr<float>(),
+                              out.data_ptr<float>(), input_grad ? dy.data_ptr<float>() : nullptr);
+    torch::Tensor dx;
+    if (input_grad)
+      dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
+                                                {0, 0}, 1, {true, false, false}));
     return {dx, dw, db, torch::Tensor()};
   }
 };
 
-// One of the net's convolutions: in a float fit through ConvWithOwnWeightGrad, otherwise the
-// module's own forward (inference, bf16 autocast, CPUs without AVX-512).
-torch::Tensor convolve(torch::nn::Conv2d& conv, const torch::Tensor& x) {
-  static const bool own_grad = kernels::conv_weight_grad_available();
-  const bool fit = own_grad && torch::GradMode::is_enabled() && conv->weight.requires_grad() &&
+// One of the net's convolutions and its ReLU: in a float fit on an AVX-512 CPU through
+// ConvReluByHand, otherwise the module's own forward (inference, bf16 autocast, other CPUs).
+torch::Tensor conv_relu(torch::nn::Conv2d& conv, const torch::Tensor& x) {
+  static const bool by_hand = kernels::conv_weight_grad_available() && kernels::inference_kernels_available(false);
+  const bool fit = by_hand && torch::GradMode::is_enabled() && conv->weight.requires_grad() &&
                    x.scalar_type() == torch::kFloat32 && !at::autocast::is_cpu_enabled() &&
                    conv->weight.size(0) % 16 == 0;  // no padding: the net's convolutions have none
-  if (!fit) return conv(x);
-  return ConvWithOwnWeightGrad::apply(x, conv->weight, conv->bias, (*conv->options.stride())[0]);
+  if (!fit) return conv(x).relu_();  // in place: a convolution's backward needs its input, not its output
+  return ConvReluByHand::apply(x, conv->weight, conv->bias, (*conv->options.stride())[0]);
 }
 }  // namespace
 
@@ -100,14 +125,13 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
 }
 
 torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
-  // In-place ReLU: a convolution's backward needs its input, not its output.
   // Every layer channels-last, conv1 included (image_input() writes that layout directly):
   // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
   // time of the convolution itself.
-  auto h = convolve(conv1, x.contiguous(torch::MemoryFormat::ChannelsLast)).relu_();
-  h = convolve(conv2, h).relu_();
-  h = convolve(conv3, h).relu_();
-  h = convolve(conv4, h).relu_();
+  auto h = conv_relu(conv1, x.contiguous(torch::MemoryFormat::ChannelsLast));
+  h = conv_relu(conv2, h);
+  h = conv_relu(conv3, h);
+  h = conv_relu(conv4, h);
   return torch::tanh(head(h.flatten(1))).squeeze(1);
 }
 

@@ -8,23 +8,36 @@
 namespace erlvlm::reward {
 namespace {
 
-// The kernel's weight and bias gradients against autograd's through torch's convolution.
+// The kernel's weight and bias gradients against autograd's through torch's convolution, and
+// with `relu` through max(conv + bias, 0) (the kernel also writing the gradient through it).
 void expect_weight_grads_match(int64_t channels, int64_t filters, int64_t kernel, int64_t stride, int64_t size,
-                               int64_t images) {
+                               int64_t images, bool relu = false) {
   SCOPED_TRACE("channels " + std::to_string(channels) + " filters " + std::to_string(filters) + " kernel " +
-               std::to_string(kernel) + " stride " + std::to_string(stride) + " size " + std::to_string(size));
+               std::to_string(kernel) + " stride " + std::to_string(stride) + " size " + std::to_string(size) +
+               (relu ? " relu" : ""));
   torch::manual_seed(channels + filters + kernel);
   auto x = torch::rand({images, channels, size, size}).contiguous(torch::MemoryFormat::ChannelsLast);
   auto w = (torch::randn({filters, channels, kernel, kernel}) * 0.1).requires_grad_();
   auto b = torch::randn({filters}).requires_grad_();
   auto y = torch::conv2d(x, w, b, stride);
+  if (relu) y = y.relu().contiguous(torch::MemoryFormat::ChannelsLast);
   auto dy = torch::randn(y.sizes()).contiguous(torch::MemoryFormat::ChannelsLast);
   y.backward(dy);
 
   auto dw = torch::empty({filters, kernel, kernel, channels});
   auto db = torch::empty({filters});
+  auto relu_dy = torch::full(y.sizes(), 7.0f).contiguous(torch::MemoryFormat::ChannelsLast);
+  const auto relu_out = y.detach();
   kernels::conv_weight_grad(x.data_ptr<float>(), dy.data_ptr<float>(), images, size, size, channels, filters, kernel,
-                            stride, dw.data_ptr<float>(), db.data_ptr<float>());
+                            stride, dw.data_ptr<float>(), db.data_ptr<float>(),
+                            relu ? relu_out.data_ptr<float>() : nullptr, relu ? relu_dy.data_ptr<float>() : nullptr);
+  if (relu) {
+    const auto expected_dy = torch::threshold_backward(dy, relu_out, 0);
+    EXPECT_TRUE(torch::equal(relu_dy, expected_dy));
+    const double passed = (expected_dy != 0).to(torch::kFloat64).mean().item<double>();
+    EXPECT_GT(passed, 0.2);  // the ReLU both passes and blocks a good share
+    EXPECT_LT(passed, 0.8);
+  }
   auto expected_w = w.grad().permute({0, 2, 3, 1});  // [filters][ky][kx][channels], as dw
   const double scale = expected_w.abs().max().item<double>();
   EXPECT_LT((dw - expected_w).abs().max().item<double>(), 1e-4 * scale);
@@ -41,6 +54,16 @@ TEST(ConvWeightGrad, MatchesAutogradOnTheNetsShapesAndOthers) {
   expect_weight_grads_match(64, 128, 3, 2, 17, 3);
   expect_weight_grads_match(7, 48, 1, 1, 9, 2);   // a row of 7: tiles of 1; 3 blocks
   expect_weight_grads_match(5, 16, 2, 1, 10, 2);  // a row of 10: tiles of 5
+}
+
+// Through the ReLU (the fit's layers: the gradient masked band by band, as the tiles read it).
+TEST(ConvWeightGrad, ThroughTheReluMatchesAutogradAndWritesItsGradient) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX-512F on this CPU";
+  expect_weight_grads_match(3, 16, 5, 3, 224, 2, true);
+  expect_weight_grads_match(16, 32, 3, 2, 74, 2, true);
+  expect_weight_grads_match(32, 64, 3, 2, 36, 3, true);
+  expect_weight_grads_match(64, 128, 3, 2, 17, 3, true);
+  expect_weight_grads_match(7, 48, 1, 1, 9, 2, true);  // bands of several rows; 3 blocks
 }
 
 // The whole net's gradients in a float fit (the kernel's weight gradients, oneDNN's input
