@@ -81,6 +81,10 @@ void register_train_commands(CLI::App& app) {
   ev->callback([eval_args] {
     eval_args->second.show_progress = true;
     auto r = train::evaluate_run(eval_args->first, eval_args->second);
+    if (r.reward_precision != r.run_reward_precision)
+      std::printf("the run's reward inference was %s; this CPU has no AVX512-BF16, so the learned return is "
+                  "computed in %s (within 3e-3 a frame)\n",
+                  r.run_reward_precision.c_str(), r.reward_precision.c_str());
     std::printf("checkpoint at step %lld: success rate %.2f over %d episodes, mean true return %.1f, mean learned "
                 "return %.2f\n",
                 static_cast<long long>(r.checkpoint_step), r.success_rate, r.episodes, r.mean_true_return,

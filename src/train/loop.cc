@@ -1096,12 +1096,18 @@ TrainResult run_training(const Config& config, const TrainOptions& options) {
 
 EvalResult evaluate_run(const std::string& run_dir, const EvalOptions& options) {
   Config c = load_run_config(run_dir);
+  // A run made with bf16 inference on another CPU evaluates here in fp32 where this one lacks
+  // AVX512-BF16: only the learned return depends on it (rewards within 3e-3 of bf16's).
+  const std::string made_with = c.get_string("reward_infer_precision");
+  if (made_with == "bf16" && !cpu_has_native_bf16()) c.set("reward_infer_precision", "fp32", "erlvlm eval");
   TrainOptions o;
   o.run_dir = run_dir;
   o.resume = true;  // the run's own buffer size
   Loop loop(c, o);
   loop.load_for_eval();
   auto r = loop.evaluate(options.episodes, options.record_dir, options.show_progress);
+  r.reward_precision = c.get_string("reward_infer_precision");
+  r.run_reward_precision = made_with;
   loop.write_expert_curve(fs::path(run_dir) / "expert_reward.csv");
   return r;
 }

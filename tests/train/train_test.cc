@@ -301,6 +301,28 @@ TEST(Train, AutoPrecisionIsThisCpusAndRecorded) {
   EXPECT_EQ(resolve_train_config({(moved / "config.yaml").string()}, {}).get_string("reward_infer_precision"), "fp32");
 }
 
+// A run made with bf16 inference (on an AVX512-BF16 CPU) evaluates on any CPU: where this one
+// lacks it, in fp32, with the same episodes and a learned return within bf16's rounding.
+TEST(Train, EvalOfABf16RunWorksOnEveryCpu) {
+  fs::path dir = scratch("eval-bf16-run");
+  train(dir, tiny({"reward_infer_precision=fp32"}));
+  const auto f32 = evaluate_run(dir.string(), EvalOptions{2, "", false});
+  EXPECT_EQ(f32.reward_precision, "fp32");
+  const auto config = dir / "config.yaml";
+  std::string yaml = read_file(config.string());
+  const std::string from = "reward_infer_precision: fp32";
+  ASSERT_NE(yaml.find(from), std::string::npos);
+  yaml.replace(yaml.find(from), from.size(), "reward_infer_precision: bf16");
+  write_file_atomic(config.string(), yaml);
+  const auto bf16 = evaluate_run(dir.string(), EvalOptions{2, "", false});
+  EXPECT_EQ(bf16.run_reward_precision, "bf16");
+  EXPECT_EQ(bf16.reward_precision, cpu_has_native_bf16() ? "bf16" : "fp32");
+  EXPECT_EQ(bf16.success_rate, f32.success_rate);
+  EXPECT_EQ(bf16.mean_true_return, f32.mean_true_return);
+  EXPECT_NEAR(bf16.mean_learned_return, f32.mean_learned_return, 3e-3 * 50 * 2);  // 50-step episodes
+  EXPECT_EQ(read_file(config.string()), yaml);  // the run itself unchanged
+}
+
 // eval_learned_return=false skips the evaluation's renders: the same run, with an empty
 // eval_return_learned column.
 TEST(Train, EvalWithoutLearnedReturnChangesNothingElse) {

@@ -68,6 +68,9 @@ struct EvalResult {
   double success_rate = 0, mean_true_return = 0, mean_learned_return = 0;
   int episodes = 0;
   int64_t checkpoint_step = 0;
+  // The reward inference's precision here, and the run's (they differ for a bf16 run on a CPU
+  // without AVX512-BF16, which evaluates in fp32).
+  std::string reward_precision, run_reward_precision;
 };
 // Loads the last checkpoint of a run and evaluates the deterministic policy.
 EvalResult evaluate_run(const std::string& run_dir, const EvalOptions& options);
