@@ -15,8 +15,9 @@ namespace {
 constexpr int64_t kMaxGroup = 4;  // blocks of 16 filters per pass
 
 // Output pixels of a row per pass for M blocks: M x P accumulators + M weights fit the 32
-// registers.
-constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : 12; }
+// registers. One block (a fit's conv1, 16 filters) runs 8 a pass: 12 reached 31-53 GFLOP/s
+// on the Intel VM, 8 57-68 (BM_ConvLayer layer:0, best of 7, alternating).
+constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : blocks == 2 ? 12 : 8; }
 
 // Both precisions' loops carry the bf16 target: the float ones use no bf16 instruction (GCC
 // emits those only from their intrinsics) and run on CPUs without it.
@@ -199,8 +200,13 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   thread_local std::vector<T*> block_out;
   block_out.resize(blocks);
   for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
-  for (int64_t b0 = 0; b0 < blocks; b0 += kMaxGroup) {
-    const int64_t group = std::min(kMaxGroup, blocks - b0);
+  // Groups of 3 blocks where their passes of 8 pixels fill the rows and 4 blocks' passes of 6
+  // would not: conv4's rows of 8 pixels otherwise end in a pass of 2 that loads 4 weight
+  // vectors for 8 products (54-68 against 84-86 GFLOP/s on the Intel VM). The sums are the same.
+  const int64_t ow = output_size(width);
+  const int64_t max_group = (ow % pixels_per_pass(4) != 0 && ow % pixels_per_pass(3) == 0) ? 3 : kMaxGroup;
+  for (int64_t b0 = 0; b0 < blocks; b0 += max_group) {
+    const int64_t group = std::min(max_group, blocks - b0);
     auto rows = group == 4 ? conv_rows<T, 4> : group == 3 ? conv_rows<T, 3> : group == 2 ? conv_rows<T, 2> : conv_rows<T, 1>;
     rows(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
   }
