@@ -1,5 +1,6 @@
 #pragma once
-// The image CNN's inference by hand, in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two
+// The image CNN's inference by hand (and, in float, a fit's forward: ConvReluByHand in
+// ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two
 // products per float lane) or in float (AVX-512 FMAs). oneDNN's kernels ran conv1 (3 input
 // channels) at a fraction of the machine's speed and the later layers at about half of what
 // these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s a core in bf16, against 422
