@@ -44,7 +44,8 @@ void fanin_init(torch::nn::Conv2d& conv) {
 // A training convolution with its ReLU, max(conv(x) + bias, 0), float, channels-last, no
 // padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
 // store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient
-// oneDNN's. oneDNN's forward plus a separate in-place ReLU took ~1/3 more time here.
+// oneDNN's. Against oneDNN's forward, torch's in-place ReLU and its threshold_backward pass:
+// a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
 struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
                                const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
