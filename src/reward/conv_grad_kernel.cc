@@ -79,16 +79,13 @@ __attribute__((target("avx512f"))) void add_rows(const float* dy, int64_t pixels
   }
 }
 // The gradient through a ReLU, of `count` values (a multiple of 16: whole rows of filters): dy
-// where the ReLU's output is positive (or NaN, as torch's threshold_backward), 0 elsewhere; into
-// `to`, and into `also` when given.
+// where the ReLU's output is positive (or NaN, as torch's threshold_backward), 0 elsewhere.
 __attribute__((target("avx512f"))) void relu_gradient(const float* dy, const float* relu_out, int64_t count,
-                                                      float* to, float* also) {
+                                                      float* to) {
   const __m512 zero = _mm512_setzero_ps();
   for (int64_t i = 0; i < count; i += 16) {
     const __mmask16 pass = _mm512_cmp_ps_mask(_mm512_loadu_ps(relu_out + i), zero, _CMP_NLE_UQ);
-    const __m512 g = _mm512_maskz_loadu_ps(pass, dy + i);
-    _mm512_storeu_ps(to + i, g);
-    if (also) _mm512_storeu_ps(also + i, g);
+    _mm512_storeu_ps(to + i, _mm512_maskz_loadu_ps(pass, dy + i));
   }
 }
 }  // namespace
@@ -119,17 +116,19 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   // A band of output rows at a time (~64 pixels): its output gradient and input rows stay in
   // the core's first-level cache for every tile; whole images did not for conv1 (950 KB).
   const int64_t band = std::max<int64_t>(1, 64 / ow);
-  // With a ReLU, a band's gradient through it is made once, into a buffer the band's tiles read.
+  // With a ReLU, a band's gradient through it is made once, where the band's tiles read it:
+  // relu_dy when wanted, else a buffer the size of a band.
   thread_local std::vector<float> band_dy;
-  if (relu_out) band_dy.resize(static_cast<size_t>(band * ow * filters));
+  if (relu_out && !relu_dy) band_dy.resize(static_cast<size_t>(band * ow * filters));
   std::fill(db, db + filters, 0.0f);
   for (int64_t i = 0; i < n; ++i) {
     for (int64_t oy0 = 0; oy0 < oh; oy0 += band) {
       const int64_t oy1 = std::min(oh, oy0 + band), at = (i * oh + oy0) * ow * filters, count = (oy1 - oy0) * ow * filters;
       const float* band_grad = dy + at;
       if (relu_out) {
-        relu_gradient(dy + at, relu_out + at, count, band_dy.data(), relu_dy ? relu_dy + at : nullptr);
-        band_grad = band_dy.data();
+        float* through = relu_dy ? relu_dy + at : band_dy.data();
+        relu_gradient(dy + at, relu_out + at, count, through);
+        band_grad = through;
       }
       const Image im{x + i * height * width * channels, band_grad, oh, ow, stride * width * channels, stride * channels,
                      filters};
