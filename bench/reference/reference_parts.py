@@ -29,7 +29,9 @@ reuse, which made the reference's fit step 7x faster:
   GLIBC_TUNABLES=glibc.malloc.mmap_max=0:glibc.malloc.trim_threshold=4294967295:\
 glibc.malloc.top_pad=67108864:glibc.malloc.arena_max=1 /usr/bin/python3 bench/reference/reference_parts.py
 
-(/usr/bin/python3: Debian's python, the one python3-torch installs into.) It prints one line per part: the median and the range of the repeats, in ms.
+(/usr/bin/python3: Debian's python, the one python3-torch installs into.) It prints one line
+per part: the median and the range of the repeats, in ms. compare.py, beside it, sums these
+parts and ours over the paper schedule.
 """
 import argparse
 import statistics
