@@ -11,7 +11,7 @@ reference renders as the scene XML says (shadows, multisampling: BM_Render/full)
 
   /usr/bin/python3 bench/reference/compare.py [--rounds 2] [--build build]
 
-Needs python3-torch (apt-get install python3-torch) and a built tree. Takes ~6 minutes a round.
+Needs python3-torch (apt-get install python3-torch) and a built tree. Takes ~5 minutes a round.
 """
 import argparse
 import json
