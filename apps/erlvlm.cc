@@ -8,6 +8,7 @@
 #include "erlvlm/reward/cpu_memory.h"
 
 int main(int argc, char** argv) {
+  erlvlm::flush_subnormals_to_zero();
   erlvlm::keep_freed_memory_for_reuse();
   erlvlm::reward::cache_large_cpu_blocks();
   CLI::App app{"erlvlm: reinforcement learning from vision-language-model ratings (ERL-VLM)"};

@@ -155,6 +155,7 @@ BENCHMARK(BM_Inference)->ArgNames({"threads", "batch", "bf16"})
 
 int main(int argc, char** argv) {
   auto set = [](const char* name) { const char* v = std::getenv(name); return v && std::string(v) == "1"; };
+  erlvlm::flush_subnormals_to_zero();
   if (!set("ERLVLM_DEFAULT_MALLOC")) {
     erlvlm::keep_freed_memory_for_reuse();
     if (!set("ERLVLM_NO_BLOCK_CACHE")) cache_large_cpu_blocks();

@@ -113,6 +113,7 @@ BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
 
 int main(int argc, char** argv) {
+  erlvlm::flush_subnormals_to_zero();
   erlvlm::keep_freed_memory_for_reuse();
   erlvlm::reward::cache_large_cpu_blocks();
   benchmark::Initialize(&argc, argv);

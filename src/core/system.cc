@@ -1,6 +1,9 @@
 #include "erlvlm/core/system.h"
 
 #include <malloc.h>
+#if defined(__x86_64__) || defined(__i386__)
+#include <xmmintrin.h>
+#endif
 
 #include <filesystem>
 #include <fstream>
@@ -17,6 +20,13 @@ bool cpu_has_native_bf16() {
   return __builtin_cpu_supports("avx512bf16");
 #else
   return false;
+#endif
+}
+
+void flush_subnormals_to_zero() {
+#if defined(__x86_64__) || defined(__i386__)
+  constexpr unsigned kFlushToZero = 0x8000, kDenormalsAreZero = 0x0040;  // MXCSR bits
+  _mm_setcsr(_mm_getcsr() | kFlushToZero | kDenormalsAreZero);
 #endif
 }
 

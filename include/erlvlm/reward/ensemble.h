@@ -108,6 +108,7 @@ torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t
 // Convolutions and the policies' sgemm (oneDNN, rl/dense.h) run on the OpenMP threads; torch's
 // own float matrix products (an MLP reward net's) on OpenBLAS's. Giving both pools every core
 // oversubscribes them (each spins while the other works): blas_threads < 0 means 1 (the default).
+// Every OpenMP thread also treats subnormals as zero (flush_subnormals_to_zero, core/system.h).
 void set_compute_threads(int threads, int blas_threads = -1);
 
 // Runs task(0..tasks-1) with one core per task: with W = min(tasks, compute threads) > 1,
