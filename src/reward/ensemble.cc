@@ -445,8 +445,7 @@ void set_compute_threads(int threads, int blas_threads) {
   if (blas_threads == 0) blas_threads = cores;
   if (blas_threads < 0) blas_threads = 1;
   torch::set_num_threads(threads);
-  // One item per thread: each OpenMP thread (the caller among them) sets its own mode.
-  flush_subnormals_to_zero();
+  // One item per thread: each OpenMP thread, the caller among them, sets its own mode.
   at::parallel_for(0, threads, 1, [](int64_t, int64_t) { flush_subnormals_to_zero(); });
   using SetThreads = void (*)(int);
   if (auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
