@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "conv_shape.h"
+#include "erlvlm/core/aligned_vector.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::reward::kernels {
@@ -107,7 +108,7 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   const int64_t oh = conv_output_size(height, kernel, stride), ow = conv_output_size(width, kernel, stride);
   const int64_t row_len = kernel * channels, inputs = kernel * row_len, blocks = filters / 16;
   // Sums in [input][filter] order (a tile's accumulators are rows of it), transposed at the end.
-  thread_local std::vector<float> sums;
+  thread_local CacheAlignedVector<float> sums;
   sums.assign(static_cast<size_t>(inputs * filters), 0.0f);
   const int64_t group = blocks % 4 == 0 ? 4 : blocks % 2 == 0 ? 2 : 1;
   int64_t tile = 1;
@@ -118,7 +119,7 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   const int64_t band = std::max<int64_t>(1, 64 / ow);
   // With a ReLU, a band's gradient through it is made once, where the band's tiles read it:
   // relu_dy when wanted, else a buffer the size of a band.
-  thread_local std::vector<float> band_dy;
+  thread_local CacheAlignedVector<float> band_dy;
   if (relu_out && !relu_dy) band_dy.resize(static_cast<size_t>(band * ow * filters));
   std::fill(db, db + filters, 0.0f);
   for (int64_t i = 0; i < n; ++i) {

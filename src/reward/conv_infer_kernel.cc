@@ -237,7 +237,7 @@ void ImageNets<T>::pack(const std::vector<Member>& members, int64_t image_size) 
   // The head reads the last activations channels-last: its weights reordered from torch's
   // flatten order (channel, y, x) to (y, x, channel).
   const int64_t channels = shape.back().filters, plane = side * side;
-  heads_.assign(members.size(), std::vector<float>(channels * plane));
+  heads_.assign(members.size(), CacheAlignedVector<float>(channels * plane));
   head_bias_.assign(members.size(), 0.0f);
   for (size_t m = 0; m < members.size(); ++m) {
     for (int64_t c = 0; c < channels; ++c)
@@ -254,8 +254,9 @@ void ImageNets<T>::rewards(const T* images, int64_t n, int64_t size, float* out,
     throw Error("internal: inference nets packed for " + std::to_string(image_size_) + " px images, given " +
                 std::to_string(size));
   const int64_t members = static_cast<int64_t>(heads_.size());
-  // One image's activations, reused from call to call on this thread (fresh pages are dear).
-  thread_local std::vector<T> first, ping, pong;
+  // One image's activations, reused from call to call on this thread (fresh pages are dear), on
+  // cache lines for the layers' whole-line stores.
+  thread_local CacheAlignedVector<T> first, ping, pong;
   const int64_t side1 = first_.output_size(size);
   first.resize(static_cast<size_t>(members * side1 * side1 * first_.filters()));
   std::vector<T*> first_out(members);

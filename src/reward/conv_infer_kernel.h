@@ -14,6 +14,8 @@
 #include <type_traits>
 #include <vector>
 
+#include "erlvlm/core/aligned_vector.h"
+
 namespace erlvlm::reward::kernels {
 
 // float -> bfloat16 bits, rounded to nearest even (as c10::BFloat16; inputs here are finite).
@@ -60,8 +62,8 @@ class ConvRelu {
   // (kx-major, channels inner, as the images lie); in bf16 it is a pair of consecutive inputs,
   // their two bf16 weights in one word, and a row of odd length ends with a half pair whose
   // upper weight is 0. Block k is bank k / (filters / 16).
-  std::vector<Unit> units_;
-  std::vector<float> bias_;  // [block][filter], bf16-rounded in bf16
+  CacheAlignedVector<Unit> units_;  // on cache lines, as the loops load whole lines of them
+  CacheAlignedVector<float> bias_;  // [block][filter], bf16-rounded in bf16
 };
 using ConvBf16 = ConvRelu<uint16_t>;
 using ConvF32 = ConvRelu<float>;
@@ -93,7 +95,7 @@ class ImageNets {
  private:
   ConvRelu<T> first_;                           // conv1 of all members (one bank each)
   std::vector<std::vector<ConvRelu<T>>> rest_;  // [member][layer]
-  std::vector<std::vector<float>> heads_;       // [member]: channels-last order, bf16-rounded in bf16
+  std::vector<CacheAlignedVector<float>> heads_;      // [member]: channels-last order, bf16-rounded in bf16
   std::vector<float> head_bias_;
   int64_t image_size_ = 0;
 };

@@ -1,0 +1,35 @@
+#pragma once
+// A std::vector whose data starts on a 64-byte cache line, for the hand-written kernels' packed
+// weights and activations. Why: they load and store whole 64-byte vectors, and glibc's malloc
+// aligns to 16 bytes only, so in 3 heaps of 4 every such access spans two cache lines. On the
+// Intel VM (Skylake-SP) conv3's and conv4's inference ran 15-30% slower with their weights 16
+// bytes off a line than on it, in the same process (docs/TRAIN.md); which case a run got was
+// chance, one reason the figures moved from session to session.
+#include <cstddef>
+#include <new>
+#include <vector>
+
+namespace erlvlm {
+
+template <typename T>
+struct CacheLineAllocator {
+  using value_type = T;
+  static constexpr std::align_val_t kAlignment{64};
+
+  CacheLineAllocator() = default;
+  template <typename U>
+  CacheLineAllocator(const CacheLineAllocator<U>&) {}
+
+  T* allocate(std::size_t n) { return static_cast<T*>(::operator new(n * sizeof(T), kAlignment)); }
+  void deallocate(T* p, std::size_t) { ::operator delete(p, kAlignment); }
+
+  template <typename U>
+  bool operator==(const CacheLineAllocator<U>&) const { return true; }
+  template <typename U>
+  bool operator!=(const CacheLineAllocator<U>&) const { return false; }
+};
+
+template <typename T>
+using CacheAlignedVector = std::vector<T, CacheLineAllocator<T>>;
+
+}  // namespace erlvlm
