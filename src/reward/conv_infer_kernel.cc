@@ -29,8 +29,6 @@ float bf16_value(uint16_t bits) {
   std::memcpy(&f, &u, sizeof f);
   return f;
 }
-float value(uint16_t bits) { return bf16_value(bits); }
-float value(float f) { return f; }
 // A weight as the precision keeps it.
 template <typename T>
 float kept(float w) {
@@ -137,6 +135,25 @@ ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, i
         conv_tail<T, M, P - 1>(ow - ox, row + ox * g.pixel_step, g, units, bias, b0, out,
                                out_row + g.out_stride * ox);
     }
+}
+// The linear head, sum_k x[k] w[k] over n (a multiple of 16) activations, in four running sums
+// of 16 lanes: one scalar sum waits on each add's latency, ~4 cycles a product (~3% of an
+// image's inference on the Intel VM).
+template <typename T>
+ERLVLM_INFER_TARGET float head_dot(const T* x, const float* w, int64_t n) {
+  __m512 sums[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};
+  for (int64_t k = 0; k < n; k += 16) {
+    __m512 v;
+    if constexpr (ConvRelu<T>::kBf16) {
+      const __m256i bits = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(x + k));
+      v = _mm512_castsi512_ps(_mm512_slli_epi32(_mm512_cvtepu16_epi32(bits), 16));
+    } else {
+      v = _mm512_loadu_ps(x + k);
+    }
+    auto& sum = sums[(k / 16) % 4];
+    sum = _mm512_fmadd_ps(v, _mm512_loadu_ps(w + k), sum);
+  }
+  return _mm512_reduce_add_ps(_mm512_add_ps(_mm512_add_ps(sums[0], sums[1]), _mm512_add_ps(sums[2], sums[3])));
 }
 #undef ERLVLM_INFER_TARGET
 }  // namespace
@@ -275,8 +292,7 @@ void ImageNets<T>::rewards(const T* images, int64_t n, int64_t size, float* out,
         in = dst, side = out_side;
       }
       const auto& w = heads_[m];
-      float sum = 0.0f;
-      for (size_t k = 0; k < w.size(); ++k) sum += value(in[k]) * w[k];
+      const float sum = head_dot(in, w.data(), static_cast<int64_t>(w.size()));
       out[m * member_stride + i] = std::tanh(sum + head_bias_[m]);
     }
   }
