@@ -15,9 +15,13 @@ namespace {
 constexpr int64_t kMaxGroup = 4;  // blocks of 16 filters per pass
 
 // Output pixels of a row per pass for M blocks: M x P accumulators + M weights fit the 32
-// registers. One block (a fit's conv1, 16 filters) runs 8 a pass: 12 reached 31-53 GFLOP/s
-// on the Intel VM, 8 57-68 (BM_ConvLayer layer:0, best of 7, alternating).
+// registers. With the pixel step known only at run time the compiler keeps one address
+// register per pixel, so one block (16 filters) runs 8 a pass: 12 reached 31-53 GFLOP/s on the
+// Intel VM, 8 57-68 (BM_ConvLayer layer:0, best of 7, alternating). Where the step is fixed at
+// compile time (the nets' own layers, rows_for) one register and constant offsets address them
+// all, and one block runs 16.
 constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : blocks == 2 ? 12 : 8; }
+constexpr int pixels_per_pass(int blocks, int pixel_step) { return blocks == 1 && pixel_step > 0 ? 16 : pixels_per_pass(blocks); }
 
 // Both precisions' loops carry the bf16 target: the float ones use no bf16 instruction (GCC
 // emits those only from their intrinsics) and run on CPUs without it.
@@ -51,13 +55,13 @@ using Unit = typename ConvRelu<T>::Unit;
 
 // P output pixels of one row, blocks b0..b0+M-1: each input unit is broadcast once and
 // multiplied with every block's 16 filters. out[b] points at block b's first output pixel
-// of the row's pass.
-template <typename T, int M, int P>
+// of the row's pass. PS: the pixel step (g.pixel_step) when fixed at compile time, else 0.
+template <typename T, int M, int P, int PS>
 ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
     const T* window, const Geometry& g, const Unit<T>* units, const float* bias, int64_t b0, T* const* out,
     int64_t out_offset) {
   __m512 acc[P][M];
-#pragma GCC unroll 12
+#pragma GCC unroll 16
   for (int i = 0; i < P; ++i)
 #pragma GCC unroll 4
     for (int m = 0; m < M; ++m) acc[i][m] = _mm512_loadu_ps(bias + 16 * (b0 + m));
@@ -70,9 +74,9 @@ ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
 #pragma GCC unroll 4
         for (int m = 0; m < M; ++m) wv[m] = (__m512bh)_mm512_loadu_si512(w + 16 * m);
         const bool half = u == g.full_units;  // only the row's last input: never read past it
-#pragma GCC unroll 12
+#pragma GCC unroll 16
         for (int i = 0; i < P; ++i) {
-          const uint16_t* at = row + i * g.pixel_step + 2 * u;
+          const uint16_t* at = row + i * (PS ? PS : g.pixel_step) + 2 * u;
           uint32_t pair;
           if (half) pair = at[0];
           else std::memcpy(&pair, at, sizeof pair);
@@ -84,9 +88,9 @@ ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
         __m512 wv[M];
 #pragma GCC unroll 4
         for (int m = 0; m < M; ++m) wv[m] = _mm512_loadu_ps(w + 16 * m);
-#pragma GCC unroll 12
+#pragma GCC unroll 16
         for (int i = 0; i < P; ++i) {
-          const __m512 a = _mm512_set1_ps(row[i * g.pixel_step + u]);
+          const __m512 a = _mm512_set1_ps(row[i * (PS ? PS : g.pixel_step) + u]);
 #pragma GCC unroll 4
           for (int m = 0; m < M; ++m) acc[i][m] = _mm512_fmadd_ps(a, wv[m], acc[i][m]);
         }
@@ -94,7 +98,7 @@ ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
     }
   }
   const __m512 zero = _mm512_setzero_ps();
-#pragma GCC unroll 12
+#pragma GCC unroll 16
   for (int i = 0; i < P; ++i)
 #pragma GCC unroll 4
     for (int m = 0; m < M; ++m) {
@@ -109,20 +113,20 @@ ERLVLM_INFER_TARGET __attribute__((always_inline)) inline void conv_block(
 }
 
 // The last `count` (< P) pixels of a row, in one pass of exactly that many.
-template <typename T, int M, int P>
+template <typename T, int M, int P, int PS>
 ERLVLM_INFER_TARGET void conv_tail(int64_t count, const T* window, const Geometry& g, const Unit<T>* units,
                                    const float* bias, int64_t b0, T* const* out, int64_t out_offset) {
   if constexpr (P > 0) {
-    if (count == P) return conv_block<T, M, P>(window, g, units, bias, b0, out, out_offset);
-    conv_tail<T, M, P - 1>(count, window, g, units, bias, b0, out, out_offset);
+    if (count == P) return conv_block<T, M, P, PS>(window, g, units, bias, b0, out, out_offset);
+    conv_tail<T, M, P - 1, PS>(count, window, g, units, bias, b0, out, out_offset);
   }
 }
 
-template <typename T, int M>
+template <typename T, int M, int PS>
 ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, int64_t width, int64_t channels,
                                    int64_t stride, const Geometry& g, const Unit<T>* units, const float* bias,
                                    int64_t b0, T* const* out) {
-  constexpr int P = pixels_per_pass(M);
+  constexpr int P = pixels_per_pass(M, PS);
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   for (int64_t img = 0; img < n; ++img)
     for (int64_t oy = 0; oy < oh; ++oy) {
@@ -130,12 +134,40 @@ ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, i
       const int64_t out_row = (img * oh + oy) * ow * g.out_stride;
       int64_t ox = 0;
       for (; ox + P <= ow; ox += P)
-        conv_block<T, M, P>(row + ox * g.pixel_step, g, units, bias, b0, out, out_row + g.out_stride * ox);
+        conv_block<T, M, P, PS>(row + ox * g.pixel_step, g, units, bias, b0, out, out_row + g.out_stride * ox);
       if (ox < ow)
-        conv_tail<T, M, P - 1>(ow - ox, row + ox * g.pixel_step, g, units, bias, b0, out,
+        conv_tail<T, M, P - 1, PS>(ow - ox, row + ox * g.pixel_step, g, units, bias, b0, out,
                                out_row + g.out_stride * ox);
     }
 }
+template <typename T>
+using RowsFn = decltype(&conv_rows<T, 1, 0>);
+
+// The loops for a group of M blocks. The image nets' layers (ImageRewardNet: pixel steps of 9,
+// 32, 64 and 128 elements, in groups of 1 or 3, 2, 4, and 3 and 2 blocks) have their step fixed
+// at compile time. Same process, alternating, Intel VM: a fit's conv1 (one block) 38-39 -> 49-52
+// GFLOP/s, the inference's conv1 (3 blocks) +6%, conv2 +5-15%, conv3 and conv4 the same.
+template <typename T>
+RowsFn<T> rows_for(int64_t group, int64_t pixel_step) {
+  switch (pixel_step) {
+    case 9:
+      if (group == 1) return conv_rows<T, 1, 9>;
+      if (group == 3) return conv_rows<T, 3, 9>;
+      break;
+    case 32:
+      if (group == 2) return conv_rows<T, 2, 32>;
+      break;
+    case 64:
+      if (group == 4) return conv_rows<T, 4, 64>;
+      break;
+    case 128:
+      if (group == 3) return conv_rows<T, 3, 128>;
+      if (group == 2) return conv_rows<T, 2, 128>;
+      break;
+  }
+  return group == 4 ? conv_rows<T, 4, 0> : group == 3 ? conv_rows<T, 3, 0> : group == 2 ? conv_rows<T, 2, 0> : conv_rows<T, 1, 0>;
+}
+
 // The linear head, sum_k x[k] w[k] over n (a multiple of 16) activations, in four running sums
 // of 16 lanes: one scalar sum waits on each add's latency, ~4 cycles a product (~3% of an
 // image's inference on the Intel VM).
@@ -224,8 +256,7 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   const int64_t max_group = (ow % pixels_per_pass(4) != 0 && ow % pixels_per_pass(3) == 0) ? 3 : kMaxGroup;
   for (int64_t b0 = 0; b0 < blocks; b0 += max_group) {
     const int64_t group = std::min(max_group, blocks - b0);
-    auto rows = group == 4 ? conv_rows<T, 4> : group == 3 ? conv_rows<T, 3> : group == 2 ? conv_rows<T, 2> : conv_rows<T, 1>;
-    rows(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
+    rows_for<T>(group, g.pixel_step)(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
   }
 }
 
