@@ -21,7 +21,9 @@ constexpr int64_t kMaxGroup = 4;  // blocks of 16 filters per pass
 // compile time (the nets' own layers, rows_for) one register and constant offsets address them
 // all, and one block runs 16.
 constexpr int pixels_per_pass(int blocks) { return blocks >= 4 ? 6 : blocks == 3 ? 8 : blocks == 2 ? 12 : 8; }
-constexpr int pixels_per_pass(int blocks, int pixel_step) { return blocks == 1 && pixel_step > 0 ? 16 : pixels_per_pass(blocks); }
+constexpr int pixels_per_pass(int blocks, int fixed_step) {
+  return blocks == 1 && fixed_step > 0 ? 16 : pixels_per_pass(blocks);
+}
 
 // Both precisions' loops carry the bf16 target: the float ones use no bf16 instruction (GCC
 // emits those only from their intrinsics) and run on CPUs without it.
@@ -140,6 +142,7 @@ ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, i
                                out_row + g.out_stride * ox);
     }
 }
+
 template <typename T>
 using RowsFn = decltype(&conv_rows<T, 1, 0>);
 
@@ -165,7 +168,10 @@ RowsFn<T> rows_for(int64_t group, int64_t pixel_step) {
       if (group == 2) return conv_rows<T, 2, 128>;
       break;
   }
-  return group == 4 ? conv_rows<T, 4, 0> : group == 3 ? conv_rows<T, 3, 0> : group == 2 ? conv_rows<T, 2, 0> : conv_rows<T, 1, 0>;
+  return group == 4   ? conv_rows<T, 4, 0>
+         : group == 3 ? conv_rows<T, 3, 0>
+         : group == 2 ? conv_rows<T, 2, 0>
+                      : conv_rows<T, 1, 0>;
 }
 
 // The linear head, sum_k x[k] w[k] over n (a multiple of 16) activations, in four running sums
@@ -256,7 +262,8 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   const int64_t max_group = (ow % pixels_per_pass(4) != 0 && ow % pixels_per_pass(3) == 0) ? 3 : kMaxGroup;
   for (int64_t b0 = 0; b0 < blocks; b0 += max_group) {
     const int64_t group = std::min(max_group, blocks - b0);
-    rows_for<T>(group, g.pixel_step)(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
+    const auto rows = rows_for<T>(group, g.pixel_step);
+    rows(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
   }
 }
 
