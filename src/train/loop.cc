@@ -228,6 +228,7 @@ class Loop {
   int64_t fit_reward();  // the passes it ran (0: nothing to learn from yet)
   void relabel();
   void feedback_round();
+  std::string answer_counts_text() const;
   void write_metrics_row(const EvalResult& eval);
   void save_checkpoint();
   void load_checkpoint(const fs::path& dir);
@@ -703,6 +704,19 @@ void Loop::feedback_round() {
   ++session_rows_;
 }
 
+// The dataset's answers per class for the progress line, e.g. " (360/0/0)" (preferences: first /
+// second / unsure): a run whose answers are all of one class has a learned reward with nothing
+// to tell apart, which the line shows from the first session on.
+std::string Loop::answer_counts_text() const {
+  int64_t total = 0;
+  std::string counts;
+  for (size_t c = 0; c < class_counts_.size(); ++c) {
+    total += class_counts_[c];
+    counts += (c ? "/" : "") + std::to_string(class_counts_[c]);
+  }
+  return total > 0 ? " (" + counts + ")" : "";
+}
+
 void Loop::write_metrics_row(const EvalResult& ev) {
   const double wall = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
@@ -1050,7 +1064,7 @@ TrainResult Loop::run() {
       std::snprintf(status, sizeof status, "success %s  queries %lld/%lld  ratings %zu",
                     std::isnan(last_success) ? "-" : std::to_string(last_success).substr(0, 4).c_str(),
                     static_cast<long long>(queries_spent_), static_cast<long long>(max_feedback), rated_labels_.size());
-      progress.update(step_, status);
+      progress.update(step_, status + answer_counts_text());
     }
   }
   if (learned()) ep_learned += reward_pending_steps();

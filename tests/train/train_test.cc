@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdio>
 #include <thread>
 
 #include <filesystem>
@@ -231,6 +232,32 @@ INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl",
                              if (c == '-') c = '_';
                            return n;
                          });
+
+// The live line shows the answers per class, so that a run whose teacher rates everything
+// alike (nothing for the reward to learn) is seen at once; its last line has the final counts.
+TEST(Train, ProgressLineShowsTheRatingsPerClass) {
+  fs::path dir = scratch("progress-line");
+  TrainOptions o;
+  o.run_dir = dir.string();
+  o.show_progress = true;
+  ::testing::internal::CaptureStderr();
+  run_training(resolve_train_config({}, tiny({"progress=true"})), o);
+  const std::string err = ::testing::internal::GetCapturedStderr();
+  const auto at = err.rfind("train 300/300");
+  ASSERT_NE(at, std::string::npos) << err;
+  const std::string last = err.substr(at, err.find('\n', at) - at);
+  const auto counts = last.find("ratings 24 (");
+  ASSERT_NE(counts, std::string::npos) << last;
+  int64_t bad = -1, average = -1, good = -1;
+  ASSERT_EQ(std::sscanf(last.c_str() + counts, "ratings 24 (%ld/%ld/%ld)", &bad, &average, &good), 3) << last;
+  EXPECT_EQ(bad + average + good, 24) << last;
+  int64_t csv_counts = 0;  // the same counts as metrics.csv's last row
+  auto rows = lines_of(dir / "metrics.csv");
+  auto header = split(rows[0]), cells = split(rows.back());
+  for (size_t c = 0; c < header.size(); ++c)
+    if (header[c] == "rated_0") csv_counts = std::stol(cells[c]);
+  EXPECT_EQ(bad, csv_counts);
+}
 
 TEST(Train, SameSeedAndConfigGiveTheSameMetrics) {
   fs::path a = scratch("det-a"), b = scratch("det-b");
