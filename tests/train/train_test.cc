@@ -370,6 +370,25 @@ TEST(Train, EvalWithoutLearnedReturnChangesNothingElse) {
   }
 }
 
+// From ERL-VLM's fixed start the deterministic policy runs the same episode every time, so an
+// evaluation of 3 episodes gives what one gives (the quick presets evaluate one), and evaluating
+// draws on no stream of the training run. From random starts the episodes differ.
+TEST(Train, FixedStartEvaluationEpisodesAreOneEpisodeRepeated) {
+  fs::path one = scratch("eval-one"), three = scratch("eval-three");
+  train(one, tiny({"num_eval_episodes=1"}));
+  train(three, tiny({"num_eval_episodes=3"}));
+  EXPECT_EQ(metrics_without_time(one), metrics_without_time(three));
+  fs::path random_one = scratch("eval-random-one"), random_three = scratch("eval-random-three");
+  train(random_one, tiny({"init=random", "num_eval_episodes=1"}));
+  train(random_three, tiny({"init=random", "num_eval_episodes=3"}));
+  const auto a = metrics_without_time(random_one), b = metrics_without_time(random_three);
+  ASSERT_EQ(a.size(), b.size());
+  const auto header = split(a[0]);
+  const size_t col = std::find(header.begin(), header.end(), "eval_return_true") - header.begin();
+  ASSERT_LT(col, header.size());
+  EXPECT_NE(split(a.back())[col], split(b.back())[col]);
+}
+
 // A local OpenAI-compatible VLM whose answers depend only on the request's content, so an
 // uninterrupted run and a killed-and-resumed one hear the same answers.
 FakeVlm::Handler content_answers() {
