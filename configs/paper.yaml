@@ -11,7 +11,7 @@ max_feedback: 10000           # query budget
 segment: 1                    # one frame per rated segment
 reset_update: 100             # gradient steps after the critic reset
 eval_frequency: 10000
-num_eval_episodes: 10         # the paper's E; from the fixed start all ten repeat one episode (~9 min of a run, estimated)
+num_eval_episodes: 10         # the paper's E; from the fixed start all ten repeat one episode
 eval_learned_return: false    # no render per evaluation step (~0.9 h of a 1M-step run); success and true return stay
 save_interval: 10000
 image_size: 224

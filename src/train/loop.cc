@@ -705,8 +705,8 @@ void Loop::feedback_round() {
 }
 
 // The dataset's answers per class for the progress line, e.g. " (360/0/0)" (preferences: first /
-// second / unsure): a run whose answers are all of one class has a learned reward with nothing
-// to tell apart, which the line shows from the first session on.
+// second / unsure): ratings all of one class (or preferences all unsure) give the learned
+// reward nothing to tell apart, which the line shows from the first session on.
 std::string Loop::answer_counts_text() const {
   int64_t total = 0;
   std::string counts;

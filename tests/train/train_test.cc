@@ -234,29 +234,32 @@ INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl",
                          });
 
 // The live line shows the answers per class, so that a run whose teacher rates everything
-// alike (nothing for the reward to learn) is seen at once; its last line has the final counts.
+// alike (nothing for the reward to learn) is seen at once; its last line has the final counts,
+// in class order (a noisy teacher, so that every class has some).
 TEST(Train, ProgressLineShowsTheRatingsPerClass) {
   fs::path dir = scratch("progress-line");
   TrainOptions o;
   o.run_dir = dir.string();
   o.show_progress = true;
   ::testing::internal::CaptureStderr();
-  run_training(resolve_train_config({}, tiny({"progress=true"})), o);
+  run_training(resolve_train_config({}, tiny({"progress=true", "teacher.accuracy=0.4"})), o);
   const std::string err = ::testing::internal::GetCapturedStderr();
   const auto at = err.rfind("train 300/300");
   ASSERT_NE(at, std::string::npos) << err;
   const std::string last = err.substr(at, err.find('\n', at) - at);
   const auto counts = last.find("ratings 24 (");
   ASSERT_NE(counts, std::string::npos) << last;
-  int64_t bad = -1, average = -1, good = -1;
-  ASSERT_EQ(std::sscanf(last.c_str() + counts, "ratings 24 (%ld/%ld/%ld)", &bad, &average, &good), 3) << last;
-  EXPECT_EQ(bad + average + good, 24) << last;
-  int64_t csv_counts = 0;  // the same counts as metrics.csv's last row
+  long long shown[3] = {-1, -1, -1};
+  ASSERT_EQ(std::sscanf(last.c_str() + counts, "ratings 24 (%lld/%lld/%lld)", &shown[0], &shown[1], &shown[2]), 3)
+      << last;
   auto rows = lines_of(dir / "metrics.csv");
   auto header = split(rows[0]), cells = split(rows.back());
-  for (size_t c = 0; c < header.size(); ++c)
-    if (header[c] == "rated_0") csv_counts = std::stol(cells[c]);
-  EXPECT_EQ(bad, csv_counts);
+  for (int c = 0; c < 3; ++c) {
+    const auto it = std::find(header.begin(), header.end(), "rated_" + std::to_string(c));
+    ASSERT_NE(it, header.end());
+    EXPECT_EQ(shown[c], std::stoll(cells[it - header.begin()])) << last;
+    EXPECT_GT(shown[c], 0) << last;
+  }
 }
 
 TEST(Train, SameSeedAndConfigGiveTheSameMetrics) {
