@@ -139,7 +139,7 @@ ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, i
         conv_block<T, M, P, PS>(row + ox * g.pixel_step, g, units, bias, b0, out, out_row + g.out_stride * ox);
       if (ox < ow)
         conv_tail<T, M, P - 1, PS>(ow - ox, row + ox * g.pixel_step, g, units, bias, b0, out,
-                               out_row + g.out_stride * ox);
+                                   out_row + g.out_stride * ox);
     }
 }
 
