@@ -107,6 +107,23 @@ void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& ov
   write_file_atomic(path.string(), kept);
 }
 
+// A resumed run's CSV written by an earlier version, whose columns are the first of `header`'s
+// (columns are only ever added at the end): its header replaced and its rows given empty cells
+// for the new columns, so that the rows this version appends line up. Other headers: an error,
+// as appending would mix up the columns.
+void upgrade_csv_header(const fs::path& path, const std::string& header) {
+  std::ifstream in(path);
+  std::string first;
+  if (!std::getline(in, first) || first + "\n" == header) return;
+  const std::string wanted = header.substr(0, header.size() - 1);  // without its newline
+  if (wanted.compare(0, first.size() + 1, first + ",") != 0)
+    throw Error("cannot resume: " + path.string() + " has other columns than this version writes (" + first + ")");
+  const std::string pad(std::count(wanted.begin() + static_cast<std::ptrdiff_t>(first.size()), wanted.end(), ','), ',');
+  std::string text = header, line;
+  while (std::getline(in, line)) text += line + pad + "\n";
+  write_file_atomic(path.string(), text);
+}
+
 // A CSV cell: 6 significant digits, empty for NaN.
 std::string csv_number(double v) {
   if (std::isnan(v)) return std::string();
@@ -275,6 +292,17 @@ class Loop {
   // Training episodes since the last metrics row.
   int64_t row_episodes_ = 0, row_successes_ = 0;
   double row_learned_ = 0, row_true_ = 0;
+  // SAC's updates since the last metrics row (PEBBLE's included: their reward is the intrinsic
+  // one): sums of their statistics, for the row's means. A policy that loses what it learned
+  // shows there first (its temperature, entropy, the critic's loss).
+  struct SacRow {
+    int64_t updates = 0;
+    double critic_loss = 0, actor_loss = 0, entropy = 0, batch_reward = 0;
+    void add(const rl::SacStats& s) {
+      ++updates, critic_loss += s.critic_loss, actor_loss += s.actor_loss, entropy += s.entropy,
+          batch_reward += s.batch_reward;
+    }
+  } sac_row_;
   std::chrono::steady_clock::time_point start_;
   int64_t start_step_ = 0;
 };
@@ -676,7 +704,7 @@ std::string Loop::metrics_header() const {
   else
     for (int64_t c = 0; c < num_classes_; ++c) h += ",rated_" + std::to_string(c);
   h += ",reward_acc,fit_passes,teacher_acc,queries_spent,queries_failed,sessions,wall_s,steps_per_s,"
-       "session_s,fit_s,relabel_s,eval_s\n";
+       "session_s,fit_s,relabel_s,eval_s,sac_updates,critic_loss,actor_loss,actor_entropy,alpha,batch_reward\n";
   return h;
 }
 
@@ -731,11 +759,16 @@ void Loop::write_metrics_row(const EvalResult& ev) {
   row += "," + num(reward_acc_) + "," + std::to_string(fit_passes_) + "," + num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN);
   row += "," + std::to_string(queries_spent_) + "," + std::to_string(queries_failed_) + "," + std::to_string(sessions_);
   row += "," + num(wall) + "," + num(elapsed > 0 ? (step_ - start_step_) / elapsed : NAN);
-  row += "," + num(phase_s_.session) + "," + num(phase_s_.fit) + "," + num(phase_s_.relabel) + "," + num(phase_s_.eval) + "\n";
+  row += "," + num(phase_s_.session) + "," + num(phase_s_.fit) + "," + num(phase_s_.relabel) + "," + num(phase_s_.eval);
+  const double nu = static_cast<double>(sac_row_.updates);
+  const auto mean = [&](double sum) { return num(sac_row_.updates ? sum / nu : NAN); };
+  row += "," + std::to_string(sac_row_.updates) + "," + mean(sac_row_.critic_loss) + "," + mean(sac_row_.actor_loss) +
+         "," + mean(sac_row_.entropy) + "," + num(agent_->alpha()) + "," + mean(sac_row_.batch_reward) + "\n";
   append_text(dir_ / "metrics.csv", row);
   ++metric_rows_;
   row_episodes_ = row_successes_ = 0;
   row_learned_ = row_true_ = 0;
+  sac_row_ = {};
 }
 
 void Loop::save_checkpoint() {
@@ -782,6 +815,7 @@ void Loop::save_checkpoint() {
   j["phase_s"] = {phase_s_.session, phase_s_.fit, phase_s_.relabel, phase_s_.eval};
   j["wall_s"] = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   j["row"] = {row_episodes_, row_successes_, row_learned_, row_true_};
+  j["sac_row"] = {sac_row_.updates, sac_row_.critic_loss, sac_row_.actor_loss, sac_row_.entropy, sac_row_.batch_reward};
   j["reward_norm"] = {r_shift_, r_scale_};
   j["action_rng"] = rng_text(action_rng_);
   j["sample_rng"] = rng_text(sample_rng_);
@@ -859,6 +893,14 @@ void Loop::load_checkpoint(const fs::path& dir) {
   row_successes_ = j["row"][1];
   row_learned_ = j["row"][2];
   row_true_ = j["row"][3];
+  if (j.contains("sac_row")) {  // checkpoints from before the SAC columns have none: that row's means start here
+    const auto& sr = j["sac_row"];
+    sac_row_.updates = sr[0];
+    sac_row_.critic_loss = sr[1];
+    sac_row_.actor_loss = sr[2];
+    sac_row_.entropy = sr[3];
+    sac_row_.batch_reward = sr[4];
+  }
   r_shift_ = j["reward_norm"][0];
   r_scale_ = j["reward_norm"][1];
   rng_from_text(action_rng_, j["action_rng"]);
@@ -926,6 +968,7 @@ TrainResult Loop::run() {
     // Rows and ratings written after the checkpoint are produced again (the same, from the
     // restored streams and the answer store); keep the files consistent with the checkpoint.
     truncate_lines(dir_ / "metrics.csv", metric_rows_ + 1, {});
+    upgrade_csv_header(dir_ / "metrics.csv", metrics_header());
     const char* file = preferences() ? "preferences.jsonl" : "ratings.jsonl";
     truncate_lines(dir_ / file, static_cast<int64_t>(rated_labels_.size()), dir_ / "after_checkpoint.jsonl");
     if (!fs::exists(dir_ / "metrics.csv")) write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
@@ -997,12 +1040,12 @@ TrainResult Loop::run() {
     if (step_ == first_feedback) {
       feedback_round();
       agent_->reset_critic();
-      for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) agent_->update(*buffer_, step_);
+      for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) sac_row_.add(agent_->update(*buffer_, step_));
     } else if (step_ > first_feedback) {
       if (feedback_now) feedback_round();
-      agent_->update(*buffer_, step_);
+      sac_row_.add(agent_->update(*buffer_, step_));
     } else if (step_ > seed_steps) {
-      agent_->update_state_entropy(*buffer_, step_, knn_k);
+      sac_row_.add(agent_->update_state_entropy(*buffer_, step_, knn_k));
     }
 
     std::copy(act.begin(), act.end(), act_d.begin());

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <thread>
 
@@ -548,6 +549,94 @@ TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
     auto c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + p + ".yaml"}, {});
     EXPECT_FALSE(c.get_string("task_description").empty()) << p;
   }
+}
+
+// metrics.csv's SAC columns: per row, the updates since the previous row (one a step after the
+// seed steps, PEBBLE's included, plus reset_update at the end of PEBBLE) and their means.
+TEST(Train, MetricsShowTheSacUpdatesOfEachRow) {
+  fs::path dir = scratch("sac-columns");
+  // Seed steps 0-99, PEBBLE 101-159, its reset's 5 updates at 160, then one a step.
+  train(dir, tiny({"method=env-reward", "num_seed_steps=100", "num_train_steps=300"}));
+  auto rows = lines_of(dir / "metrics.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  const auto header = split(rows[0]);
+  auto cell = [&](size_t row, const std::string& name) {
+    auto cells = split(rows[row] + ",");  // a trailing empty cell survives the split
+    const auto at = std::find(header.begin(), header.end(), name) - header.begin();
+    EXPECT_LT(static_cast<size_t>(at), header.size()) << name;
+    return static_cast<size_t>(at) < cells.size() ? cells[at] : "missing";
+  };
+  EXPECT_EQ(cell(1, "sac_updates"), "0");
+  for (const char* c : {"critic_loss", "actor_loss", "actor_entropy", "batch_reward"}) EXPECT_EQ(cell(1, c), "") << c;
+  EXPECT_EQ(std::stod(cell(1, "alpha")), 0.1);  // the initial temperature, untouched
+  EXPECT_EQ(cell(2, "sac_updates"), std::to_string(59 + 5 + 39));
+  EXPECT_EQ(cell(3, "sac_updates"), "100");
+  for (size_t r : {2u, 3u}) {
+    EXPECT_GE(std::stod(cell(r, "critic_loss")), 0.0);
+    EXPECT_TRUE(std::isfinite(std::stod(cell(r, "actor_loss"))));
+    EXPECT_TRUE(std::isfinite(std::stod(cell(r, "actor_entropy"))));
+    EXPECT_GT(std::stod(cell(r, "alpha")), 0.0);
+  }
+  EXPECT_NE(std::stod(cell(3, "alpha")), 0.1);  // the temperature is learned
+  // The last row's updates learn from the task's own reward (sweep-into's is in [0, 10]);
+  // PEBBLE's from the state entropy (positive).
+  EXPECT_GE(std::stod(cell(3, "batch_reward")), 0.0);
+  EXPECT_LE(std::stod(cell(3, "batch_reward")), 10.0);
+  EXPECT_GT(std::stod(cell(2, "batch_reward")), 0.0);
+}
+
+// A checkpoint between two metrics rows (at step 150 of rows at 100, 200, 300) keeps what the
+// open row has summed so far (its training episodes, its SAC updates): the resumed run's rows
+// are the uninterrupted run's.
+TEST(Train, ResumeFromACheckpointBetweenRowsGivesTheSameRows) {
+  fs::path whole = scratch("between-whole"), killed = scratch("between-killed");
+  const auto o = tiny({"method=env-reward", "save_interval=50"});
+  train(whole, o);
+  train(killed, o, false, 180);
+  EXPECT_EQ(nlohmann::json::parse(read_file((killed / "checkpoints/latest/state.json").string()))["step"], 150);
+  train(killed, o, true);
+  EXPECT_EQ(metrics_without_time(killed), metrics_without_time(whole));
+}
+
+// A run whose metrics.csv an earlier version wrote (without the newest columns, which are only
+// ever added at the end) resumes: its rows keep their values, with empty cells for the new
+// columns. A file with other columns is refused, untouched.
+TEST(Train, ResumeOfAnEarlierVersionsRunAddsTheNewColumns) {
+  fs::path dir = scratch("older-metrics");
+  train(dir, tiny({"num_train_steps=200", "method=env-reward"}));
+  auto rows = lines_of(dir / "metrics.csv");
+  ASSERT_EQ(rows.size(), 3u);
+  const auto header = split(rows[0]);
+  const size_t old_columns = std::find(header.begin(), header.end(), "sac_updates") - header.begin();
+  ASSERT_LT(old_columns, header.size());
+  auto first = [&](const std::string& line, size_t n) {
+    auto cells = split(line);
+    std::string out;
+    for (size_t i = 0; i < n; ++i) out += (i ? "," : "") + cells[i];
+    return out;
+  };
+  std::string older;
+  for (const auto& r : rows) older += first(r, old_columns) + "\n";
+  { std::ofstream(dir / "metrics.csv") << older; }
+  train(dir, tiny({"num_train_steps=300", "method=env-reward"}), true);
+  auto after = lines_of(dir / "metrics.csv");
+  ASSERT_EQ(after.size(), 4u);
+  EXPECT_EQ(after[0], rows[0]);
+  for (size_t r = 1; r < 3; ++r) {
+    EXPECT_EQ(after[r], first(rows[r], old_columns) + std::string(header.size() - old_columns, ',')) << r;
+    EXPECT_EQ(std::count(after[r].begin(), after[r].end(), ','), static_cast<long>(header.size()) - 1);
+  }
+  EXPECT_EQ(split(after[3]).size(), header.size());
+  EXPECT_EQ(split(after[3])[0], "300");
+
+  { std::ofstream(dir / "metrics.csv") << "step,something_else\n100,1\n"; }
+  try {
+    train(dir, tiny({"num_train_steps=400", "method=env-reward"}), true);
+    FAIL() << "resumed onto other columns";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("has other columns"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(lines_of(dir / "metrics.csv"), (std::vector<std::string>{"step,something_else", "100,1"}));
 }
 
 TEST(Train, ResumeMayExtendTheRun) {
