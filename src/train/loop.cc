@@ -852,6 +852,11 @@ void Loop::load_checkpoint(const fs::path& dir) {
   }
   rated_labels_ = j["labels"].get<std::vector<int64_t>>();
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
+  // A resume may raise max_feedback (the dataset is allocated at the new budget), or lower it
+  // to no fewer answers than the dataset already holds.
+  if (learned() && m > rated_frames_.size(0))
+    throw Error("cannot resume " + dir_.string() + ": its dataset holds " + std::to_string(m) +
+                " answers, more than max_feedback=" + std::to_string(config_.get_int("max_feedback")));
   if (learned()) {
     torch::Tensor f;
     a.read("rated_frames", f);
@@ -951,7 +956,7 @@ void Loop::check_resume_config() {
     std::string a = value_text(saved, k), b = value_text(config_, k);
     if (a != b)
       throw Error("cannot resume " + dir_.string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
-                  "=" + b + " (only schedule length, evaluation, threads, the reward inference's precision and teacher "
+                  "=" + b + " (only schedule length, query budget, evaluation, threads, the reward inference's precision and teacher "
                   "connection settings may change)");
   }
 }

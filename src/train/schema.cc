@@ -24,7 +24,7 @@ ConfigSchema train_config_schema() {
       .add_int("num_unsup_steps", 9000, "PEBBLE unsupervised steps (state-entropy reward) after the seed steps")
       .add_int("num_interact", 5000, "K: env steps between rating sessions")
       .add_int("reward_batch", 50, "N: segments (rl-vlm-f: pairs) rated per session")
-      .add_int("max_feedback", 10000, "query budget of the run (segments or pairs asked)")
+      .add_int("max_feedback", 10000, "query budget of the run (segments or pairs asked); a resume may raise it")
       .add_int("segment", 1, "H: frames per rated segment (consecutive frames of one episode)")
       .add_int("reset_update", 100, "gradient steps right after the critic reset (first session)")
       .add_int("knn_k", 5, "k of the state-entropy k-NN")
@@ -118,7 +118,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
 
 bool resume_may_change(const std::string& key) {
   static const std::set<std::string> keys = {
-      "num_train_steps", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
+      "num_train_steps", "max_feedback", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
       "reward_infer_batch", "reward_infer_precision", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
       "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
       "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url"};

@@ -639,6 +639,38 @@ TEST(Train, ResumeOfAnEarlierVersionsRunAddsTheNewColumns) {
   EXPECT_EQ(lines_of(dir / "metrics.csv"), (std::vector<std::string>{"step,something_else", "100,1"}));
 }
 
+// A resumed run may raise its query budget: it keeps every answer it has and holds sessions
+// again until the new budget is spent. Lowering it below the answers it holds is refused
+// before anything is touched.
+TEST(Train, ResumeMayRaiseTheQueryBudget) {
+  fs::path dir = scratch("raise-budget");
+  train(dir, tiny({}));  // sessions at 120, 180, 240 spend the 24
+  const auto before = lines_of(dir / "ratings.jsonl");
+  ASSERT_EQ(before.size(), 24u);
+  const auto config_before = read_file((dir / "config.yaml").string());
+  try {
+    train(dir, tiny({"num_train_steps=420", "max_feedback=20"}), true);
+    FAIL() << "resumed with fewer queries than its dataset holds";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("holds 24 answers, more than max_feedback=20"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(read_file((dir / "config.yaml").string()), config_before);
+  EXPECT_EQ(lines_of(dir / "ratings.jsonl"), before);
+
+  train(dir, tiny({"num_train_steps=420", "max_feedback=44"}), true);  // sessions at 300 and 360
+  const auto after = lines_of(dir / "ratings.jsonl");
+  ASSERT_EQ(after.size(), 44u);
+  EXPECT_TRUE(std::equal(before.begin(), before.end(), after.begin()));
+  auto rows = lines_of(dir / "metrics.csv");
+  const auto header = split(rows[0]);
+  const auto last = split(rows.back());
+  auto col = [&](const std::string& name) { return last[std::find(header.begin(), header.end(), name) - header.begin()]; };
+  EXPECT_EQ(col("step"), "420");
+  EXPECT_EQ(col("queries_spent"), "44");
+  EXPECT_EQ(col("sessions"), "5");
+  EXPECT_EQ(lines_of(dir / "sessions.csv").size(), 6u);
+}
+
 TEST(Train, ResumeMayExtendTheRun) {
   fs::path dir = scratch("extend");
   train(dir, tiny({"num_train_steps=200", "method=env-reward"}));
