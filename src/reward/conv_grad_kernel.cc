@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "conv_shape.h"
+#include "float_isa.h"
 #include "erlvlm/core/aligned_vector.h"
 #include "erlvlm/core/error.h"
 
@@ -89,20 +90,83 @@ __attribute__((target("avx512f"))) void relu_gradient(const float* dy, const flo
     _mm512_storeu_ps(to + i, _mm512_maskz_loadu_ps(pass, dy + i));
   }
 }
+
+// The same loops for CPUs with AVX2 and FMA but no AVX-512: 16 registers of 8 lanes, so a tile
+// is R <= 6 inputs against one block of 16 filters (two vectors): 2R accumulators, two
+// gradient vectors and the broadcast input.
+#define ERLVLM_AVX2_TARGET __attribute__((target("avx2,fma")))
+namespace avx2 {
+template <int R>
+ERLVLM_AVX2_TARGET void accumulate(const Image& im, int64_t oy0, int64_t oy1, int64_t offset, int64_t b0,
+                                   float* acc_rows) {
+  __m256 lo[R], hi[R];
+#pragma GCC unroll 6
+  for (int r = 0; r < R; ++r) {
+    lo[r] = _mm256_loadu_ps(acc_rows + r * im.filters + 16 * b0);
+    hi[r] = _mm256_loadu_ps(acc_rows + r * im.filters + 16 * b0 + 8);
+  }
+  for (int64_t oy = oy0; oy < oy1; ++oy) {
+    const float* xrow = im.x + oy * im.row_stride + offset;
+    const float* dyrow = im.dy + (oy - oy0) * im.ow * im.filters + 16 * b0;
+    for (int64_t ox = 0; ox < im.ow; ++ox) {
+      const __m256 g_lo = _mm256_loadu_ps(dyrow + ox * im.filters), g_hi = _mm256_loadu_ps(dyrow + ox * im.filters + 8);
+      const float* xp = xrow + ox * im.pixel_step;
+#pragma GCC unroll 6
+      for (int r = 0; r < R; ++r) {
+        const __m256 v = _mm256_broadcast_ss(xp + r);
+        lo[r] = _mm256_fmadd_ps(v, g_lo, lo[r]);
+        hi[r] = _mm256_fmadd_ps(v, g_hi, hi[r]);
+      }
+    }
+  }
+#pragma GCC unroll 6
+  for (int r = 0; r < R; ++r) {
+    _mm256_storeu_ps(acc_rows + r * im.filters + 16 * b0, lo[r]);
+    _mm256_storeu_ps(acc_rows + r * im.filters + 16 * b0 + 8, hi[r]);
+  }
+}
+
+// The widest tile of at most 6 inputs that divides a kernel row.
+Accumulate pick(int64_t row_len, int64_t* r) {
+  for (int64_t width = 6; width > 1; --width)
+    if (row_len % width == 0) {
+      *r = width;
+      switch (width) {
+        case 6: return &accumulate<6>;
+        case 5: return &accumulate<5>;
+        case 4: return &accumulate<4>;
+        case 3: return &accumulate<3>;
+        default: return &accumulate<2>;
+      }
+    }
+  *r = 1;
+  return &accumulate<1>;
+}
+
+ERLVLM_AVX2_TARGET void add_rows(const float* dy, int64_t pixels, int64_t filters, float* db) {
+  for (int64_t f = 0; f < filters; f += 8) {
+    __m256 s = _mm256_loadu_ps(db + f);
+    for (int64_t p = 0; p < pixels; ++p) s = _mm256_add_ps(s, _mm256_loadu_ps(dy + p * filters + f));
+    _mm256_storeu_ps(db + f, s);
+  }
+}
+ERLVLM_AVX2_TARGET void relu_gradient(const float* dy, const float* relu_out, int64_t count, float* to) {
+  const __m256 zero = _mm256_setzero_ps();
+  for (int64_t i = 0; i < count; i += 8) {
+    const __m256 pass = _mm256_cmp_ps(_mm256_loadu_ps(relu_out + i), zero, _CMP_NLE_UQ);
+    _mm256_storeu_ps(to + i, _mm256_and_ps(pass, _mm256_loadu_ps(dy + i)));
+  }
+}
+}  // namespace avx2
+#undef ERLVLM_AVX2_TARGET
 }  // namespace
 
-bool conv_weight_grad_available() {
-#if defined(__x86_64__) && defined(__GNUC__)
-  return __builtin_cpu_supports("avx512f");
-#else
-  return false;
-#endif
-}
+bool conv_weight_grad_available() { return float_loops_available(); }
 
 void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height, int64_t width, int64_t channels,
                       int64_t filters, int64_t kernel, int64_t stride, float* dw, float* db, const float* relu_out,
                       float* relu_dy) {
-  if (!conv_weight_grad_available()) throw Error("internal: the convolution gradient kernel needs AVX-512F");
+  if (!conv_weight_grad_available()) throw Error("internal: the convolution gradient kernel needs AVX-512 or AVX2");
   if (filters < 16 || filters % 16 != 0 || channels < 1 || kernel < 1 || stride < 1)
     throw Error("internal: bad convolution gradient shape");
   const int64_t oh = conv_output_size(height, kernel, stride), ow = conv_output_size(width, kernel, stride);
@@ -110,10 +174,15 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
   // Sums in [input][filter] order (a tile's accumulators are rows of it), transposed at the end.
   thread_local CacheAlignedVector<float> sums;
   sums.assign(static_cast<size_t>(inputs * filters), 0.0f);
-  const int64_t group = blocks % 4 == 0 ? 4 : blocks % 2 == 0 ? 2 : 1;
+  const bool avx512 = float_loops_avx512();
+  const int64_t group = !avx512 ? 1 : blocks % 4 == 0 ? 4 : blocks % 2 == 0 ? 2 : 1;
   int64_t tile = 1;
-  const Accumulate fn = group == 4 ? pick<4>(row_len, &tile) : group == 2 ? pick<2>(row_len, &tile)
-                                                                         : pick<1>(row_len, &tile);
+  const Accumulate fn = !avx512      ? avx2::pick(row_len, &tile)
+                        : group == 4 ? pick<4>(row_len, &tile)
+                        : group == 2 ? pick<2>(row_len, &tile)
+                                     : pick<1>(row_len, &tile);
+  const auto through_relu = avx512 ? relu_gradient : avx2::relu_gradient;
+  const auto add_bias_rows = avx512 ? add_rows : avx2::add_rows;
   // A band of output rows at a time (~64 pixels): its output gradient and input rows stay in
   // the core's first-level cache for every tile; whole images did not for conv1 (950 KB).
   const int64_t band = std::max<int64_t>(1, 64 / ow);
@@ -128,7 +197,7 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
       const float* band_grad = dy + at;
       if (relu_out) {
         float* through = relu_dy ? relu_dy + at : band_dy.data();
-        relu_gradient(dy + at, relu_out + at, count, through);
+        through_relu(dy + at, relu_out + at, count, through);
         band_grad = through;
       }
       const Image im{x + i * height * width * channels, band_grad, oh, ow, stride * width * channels, stride * channels,
@@ -137,7 +206,7 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
         for (int64_t j0 = 0; j0 < row_len; j0 += tile)
           for (int64_t b0 = 0; b0 < blocks; b0 += group)
             fn(im, oy0, oy1, ky * width * channels + j0, b0, sums.data() + (ky * row_len + j0) * filters);
-      add_rows(band_grad, (oy1 - oy0) * ow, filters, db);  // the band, still cached
+      add_bias_rows(band_grad, (oy1 - oy0) * ow, filters, db);  // the band, still cached
     }
   }
   for (int64_t k = 0; k < inputs; ++k)

@@ -1,10 +1,11 @@
 #pragma once
-// The weight and bias gradients of the image CNN's convolutions in float, by hand (AVX-512).
+// The weight and bias gradients of the image CNN's convolutions in float, by hand (AVX-512 or
+// AVX2).
 // In a reward fit oneDNN 2.6's backward_weights took 46% of the convolutions' time, at 36-51%
 // of the AMD VM's float peak (conv2 and conv3 the slowest). The fit's forward runs by hand too
 // (conv_infer_kernel.h), its input gradients (backward_data) on oneDNN. A torch-free
-// translation unit: the AVX-512 code is compiled per function (target attributes) and reached
-// only where the CPU has AVX-512F (conv_weight_grad_available).
+// translation unit: the AVX-512 and AVX2 code is compiled per function (target attributes) and
+// reached only where the CPU has one of them (conv_weight_grad_available, float_isa.h).
 #include <cstdint>
 
 namespace erlvlm::reward::kernels {

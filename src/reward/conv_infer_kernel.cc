@@ -7,6 +7,7 @@
 #include <string>
 
 #include "conv_shape.h"
+#include "float_isa.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::reward::kernels {
@@ -194,12 +195,115 @@ ERLVLM_INFER_TARGET float head_dot(const T* x, const float* w, int64_t n) {
   return _mm512_reduce_add_ps(_mm512_add_ps(_mm512_add_ps(sums[0], sums[1]), _mm512_add_ps(sums[2], sums[3])));
 }
 #undef ERLVLM_INFER_TARGET
+
+// The float loops for CPUs with AVX2 and FMA but no AVX-512 (AMD's Zen 2 and 3, Intel's client
+// cores). With 16 vector registers of 8 lanes a block of 16 filters takes two, so a pass runs
+// one block at a time: 6 pixels x 2 accumulators + 2 weights + the broadcast input = 15
+// registers, 12 FMAs for 8 loads. Each row's input stays in L1 while its blocks run in turn.
+#define ERLVLM_AVX2_TARGET __attribute__((target("avx2,fma")))
+namespace avx2 {
+constexpr int kPixelsPerPass = 6;
+
+template <int P, int PS>
+ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const float* window, const Geometry& g,
+                                                                         const float* w, const float* bias,
+                                                                         float* out) {
+  __m256 lo[P], hi[P];
+#pragma GCC unroll 8
+  for (int i = 0; i < P; ++i) lo[i] = _mm256_loadu_ps(bias), hi[i] = _mm256_loadu_ps(bias + 8);
+  for (int64_t ky = 0; ky < g.kernel; ++ky) {
+    const float* row = window + ky * g.row_stride;
+    const float* wk = w + ky * g.row_units * g.blocks * 16;
+    for (int64_t u = 0; u < g.row_units; ++u, wk += g.blocks * 16) {
+      const __m256 w_lo = _mm256_loadu_ps(wk), w_hi = _mm256_loadu_ps(wk + 8);
+#pragma GCC unroll 8
+      for (int i = 0; i < P; ++i) {
+        const __m256 a = _mm256_broadcast_ss(row + i * (PS ? PS : g.pixel_step) + u);
+        lo[i] = _mm256_fmadd_ps(a, w_lo, lo[i]);
+        hi[i] = _mm256_fmadd_ps(a, w_hi, hi[i]);
+      }
+    }
+  }
+  const __m256 zero = _mm256_setzero_ps();
+#pragma GCC unroll 8
+  for (int i = 0; i < P; ++i) {
+    _mm256_storeu_ps(out + g.out_stride * i, _mm256_max_ps(lo[i], zero));
+    _mm256_storeu_ps(out + g.out_stride * i + 8, _mm256_max_ps(hi[i], zero));
+  }
+}
+
+template <int PS>
+ERLVLM_AVX2_TARGET void rows(const float* images, int64_t n, int64_t height, int64_t width, int64_t channels,
+                             int64_t stride, const Geometry& g, const float* units, const float* bias,
+                             float* const* out) {
+  constexpr int P = kPixelsPerPass;
+  const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
+  for (int64_t img = 0; img < n; ++img)
+    for (int64_t oy = 0; oy < oh; ++oy) {
+      const float* row = images + ((img * height + oy * stride) * width) * channels;
+      const int64_t out_row = (img * oh + oy) * ow * g.out_stride;
+      for (int64_t b = 0; b < g.blocks; ++b) {
+        const float* w = units + b * 16;
+        const float* bb = bias + b * 16;
+        float* o = out[b] + out_row;
+        // A short last pass (1-3 pixels) loads the weights for few products: the last full
+        // pass and it run as two of 4-5 pixels instead (conv4's rows of 8: 63 -> 81 GFLOP/s).
+        const int64_t rem = ow % P, full = ow / P - (ow > P && rem > 0 && rem < 4 ? 1 : 0);
+        int64_t ox = 0;
+        for (; ox < full * P; ox += P) block_pass<P, PS>(row + ox * g.pixel_step, g, w, bb, o + g.out_stride * ox);
+        while (ox < ow) {
+          const int64_t left = ow - ox, count = left > P ? left - left / 2 : left;
+          const float* in = row + ox * g.pixel_step;
+          float* at = o + g.out_stride * ox;
+          switch (count) {  // a pass of exactly that many pixels
+            case 6: block_pass<6, PS>(in, g, w, bb, at); break;
+            case 5: block_pass<5, PS>(in, g, w, bb, at); break;
+            case 4: block_pass<4, PS>(in, g, w, bb, at); break;
+            case 3: block_pass<3, PS>(in, g, w, bb, at); break;
+            case 2: block_pass<2, PS>(in, g, w, bb, at); break;
+            default: block_pass<1, PS>(in, g, w, bb, at); break;
+          }
+          ox += count;
+        }
+      }
+    }
+}
+
+using RowsFn = decltype(&rows<0>);
+
+// The nets' pixel steps fixed at compile time, as in rows_for.
+RowsFn rows_for(int64_t pixel_step) {
+  switch (pixel_step) {
+    case 9: return rows<9>;
+    case 32: return rows<32>;
+    case 64: return rows<64>;
+    case 128: return rows<128>;
+    default: return rows<0>;
+  }
+}
+
+ERLVLM_AVX2_TARGET float head_dot(const float* x, const float* w, int64_t n) {
+  __m256 sums[4] = {_mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps(), _mm256_setzero_ps()};
+  for (int64_t k = 0; k < n; k += 8) {
+    auto& sum = sums[(k / 8) % 4];
+    sum = _mm256_fmadd_ps(_mm256_loadu_ps(x + k), _mm256_loadu_ps(w + k), sum);
+  }
+  const __m256 all = _mm256_add_ps(_mm256_add_ps(sums[0], sums[1]), _mm256_add_ps(sums[2], sums[3]));
+  const __m128 half = _mm_add_ps(_mm256_castps256_ps128(all), _mm256_extractf128_ps(all, 1));
+  const __m128 quarter = _mm_add_ps(half, _mm_movehl_ps(half, half));
+  return _mm_cvtss_f32(_mm_add_ss(quarter, _mm_movehdup_ps(quarter)));
+}
+}  // namespace avx2
+#undef ERLVLM_AVX2_TARGET
+
 }  // namespace
 
 bool inference_kernels_available(bool bf16) {
 #if defined(__x86_64__) && defined(__GNUC__)
-  if (!__builtin_cpu_supports("avx512f") || !__builtin_cpu_supports("avx512bw")) return false;
-  return !bf16 || __builtin_cpu_supports("avx512bf16");
+  if (bf16)
+    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
+           __builtin_cpu_supports("avx512bf16");
+  return float_loops_available();
 #else
   (void)bf16;
   return false;
@@ -255,6 +359,11 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   thread_local std::vector<T*> block_out;
   block_out.resize(blocks);
   for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
+  if constexpr (!kBf16) {
+    if (!float_loops_avx512())
+      return avx2::rows_for(g.pixel_step)(images, n, height, width, channels_, stride_, g, units_.data(),
+                                          bias_.data(), block_out.data());
+  }
   // Groups of 3 blocks where their passes of 8 pixels fill the rows and 4 blocks' passes of 6
   // would not: conv4's rows of 8 pixels otherwise end in a pass of 2 that loads 4 weight
   // vectors for 8 products (54-68 against 84-86 GFLOP/s on the Intel VM). The sums are the same.
@@ -330,7 +439,12 @@ void ImageNets<T>::rewards(const T* images, int64_t n, int64_t size, float* out,
         in = dst, side = out_side;
       }
       const auto& w = heads_[m];
-      const float sum = head_dot(in, w.data(), static_cast<int64_t>(w.size()));
+      const int64_t inputs = static_cast<int64_t>(w.size());
+      float sum;
+      if constexpr (std::is_same_v<T, float>)
+        sum = float_loops_avx512() ? head_dot(in, w.data(), inputs) : avx2::head_dot(in, w.data(), inputs);
+      else
+        sum = head_dot(in, w.data(), inputs);
       out[m * member_stride + i] = std::tanh(sum + head_bias_[m]);
     }
   }

@@ -1,14 +1,16 @@
 #pragma once
 // The image CNN's inference by hand (and, in float, a fit's forward: ConvReluByHand in
 // ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two
-// products per float lane) or in float (AVX-512 FMAs). oneDNN's kernels ran conv1 (3 input
+// products per float lane) or in float (AVX-512 FMAs; AVX2's on CPUs without AVX-512:
+// float_isa.h). oneDNN's kernels ran conv1 (3 input
 // channels) at a fraction of the machine's speed and the later layers at about half of what
 // these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s a core in bf16, against 422
 // for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer broadcasts each input (a pair
 // of them in bf16) once against up to 64 filters, accumulates in float, and fuses the bias and
-// the ReLU into the store. A torch-free translation unit: the AVX-512 code is compiled per
-// function (target attributes) and reached only where the CPU has what the precision needs
-// (inference_kernels_available).
+// the ReLU into the store. On AVX2 (16 registers of 8 lanes) a pass takes one block of 16
+// filters: 83-88 GFLOP/s a core on a Zen 2 VM against oneDNN's ~52 over the whole net. A
+// torch-free translation unit: the vector code is compiled per function (target attributes)
+// and reached only where the CPU has what the precision needs (inference_kernels_available).
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
@@ -26,7 +28,7 @@ inline uint16_t bf16_bits(float f) {
 }
 
 // Whether this CPU runs the kernels of one precision: bf16 needs AVX512-BF16, float AVX-512F
-// and BW (every AVX-512 server CPU since 2017 has both).
+// and BW (every AVX-512 server CPU since 2017 has both) or else AVX2 and FMA.
 bool inference_kernels_available(bool bf16);
 
 // The element type of a precision's images and activations: bfloat16 bits (uint16_t) or float.

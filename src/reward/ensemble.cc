@@ -94,7 +94,7 @@ struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   }
 };
 
-// One of the net's convolutions and its ReLU: in a float fit on an AVX-512 CPU through
+// One of the net's convolutions and its ReLU: in a float fit on an AVX-512 or AVX2 CPU through
 // ConvReluByHand, otherwise the module's own forward (inference, bf16 autocast, other CPUs).
 torch::Tensor conv_relu(torch::nn::Conv2d& conv, const torch::Tensor& x) {
   static const bool by_hand = kernels::conv_weight_grad_available() && kernels::inference_kernels_available(false);

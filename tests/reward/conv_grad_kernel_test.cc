@@ -1,4 +1,5 @@
 #include "conv_grad_kernel.h"
+#include "float_isa.h"
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
@@ -45,7 +46,7 @@ void expect_weight_grads_match(int64_t channels, int64_t filters, int64_t kernel
 }
 
 TEST(ConvWeightGrad, MatchesAutogradOnTheNetsShapesAndOthers) {
-  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX-512F on this CPU";
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
   // The 224 px net's four layers (kernel rows of 15, 48, 96 and 192 inputs: tiles of 15, 12
   // and 6 against 1, 2 and 4 filter blocks), then rows that only small tiles divide.
   expect_weight_grads_match(3, 16, 5, 3, 224, 2);
@@ -58,7 +59,7 @@ TEST(ConvWeightGrad, MatchesAutogradOnTheNetsShapesAndOthers) {
 
 // Through the ReLU (the fit's layers: the gradient masked band by band, as the tiles read it).
 TEST(ConvWeightGrad, ThroughTheReluMatchesAutogradAndWritesItsGradient) {
-  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX-512F on this CPU";
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
   expect_weight_grads_match(3, 16, 5, 3, 224, 2, true);
   expect_weight_grads_match(16, 32, 3, 2, 74, 2, true);
   expect_weight_grads_match(32, 64, 3, 2, 36, 3, true);
@@ -66,10 +67,26 @@ TEST(ConvWeightGrad, ThroughTheReluMatchesAutogradAndWritesItsGradient) {
   expect_weight_grads_match(7, 48, 1, 1, 9, 2, true);  // bands of several rows; 3 blocks
 }
 
+// The AVX2 loops (CPUs without AVX-512: tiles of at most 6 inputs against one block) on every
+// CPU that has AVX2, with and without the ReLU.
+TEST(ConvWeightGrad, Avx2LoopsMatchAutograd) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX2 on this CPU";
+  kernels::use_avx2_float_loops(true);
+  for (bool relu : {false, true}) {
+    expect_weight_grads_match(3, 16, 5, 3, 224, 2, relu);  // tiles of 5
+    expect_weight_grads_match(16, 32, 3, 2, 74, 2, relu);  // 6, two blocks
+    expect_weight_grads_match(64, 128, 3, 2, 17, 3, relu);
+    expect_weight_grads_match(7, 48, 1, 1, 9, 2, relu);    // tiles of 1; 3 blocks
+    expect_weight_grads_match(2, 16, 2, 1, 10, 2, relu);   // a row of 4: tiles of 4
+    expect_weight_grads_match(3, 16, 1, 1, 6, 1, relu);    // a row of 3: tiles of 3
+  }
+  kernels::use_avx2_float_loops(false);
+}
+
 // The whole net's gradients in a float fit (the kernel's weight gradients, oneDNN's input
 // gradients) against the same maths written with torch's functional convolution.
 TEST(ConvWeightGrad, TheNetsFitGradientsAreAutogradsOwn) {
-  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX-512F on this CPU";
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
   torch::manual_seed(5);
   ImageRewardNet net(64);
   auto x = torch::rand({6, 3, 64, 64}).contiguous(torch::MemoryFormat::ChannelsLast);

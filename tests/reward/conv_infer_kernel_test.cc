@@ -1,4 +1,5 @@
 #include "conv_infer_kernel.h"
+#include "float_isa.h"
 
 #include <gtest/gtest.h>
 #include <sys/mman.h>
@@ -123,8 +124,17 @@ TEST(ConvBf16, MatchesTorchOnTheNetsShapesAndOthers) {
 }
 
 TEST(ConvF32, MatchesTorchOnTheNetsShapesAndOthers) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX-512 on this CPU";
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
   expect_every_shape_matches_torch<float>();
+}
+
+// The AVX2 loops (CPUs without AVX-512) on every CPU that has AVX2: passes of 6 pixels, one
+// block of 16 filters at a time, and every tail of the rows above.
+TEST(ConvF32, Avx2LoopsMatchTorchOnTheNetsShapesAndOthers) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
+  use_avx2_float_loops(true);
+  expect_every_shape_matches_torch<float>();
+  use_avx2_float_loops(false);
 }
 
 TEST(ConvBf16, RefusesToRunUnpackedOrBadShapes) {

@@ -1,0 +1,33 @@
+#include "float_isa.h"
+
+#include <atomic>
+
+namespace erlvlm::reward::kernels {
+
+namespace {
+std::atomic<bool> avx2_only{false};
+
+bool cpu_supports(bool avx512) {
+#if defined(__x86_64__) && defined(__GNUC__)
+  if (avx512) return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
+  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+#else
+  (void)avx512;
+  return false;
+#endif
+}
+}  // namespace
+
+bool float_loops_available() {
+  static const bool available = cpu_supports(true) || cpu_supports(false);
+  return available;
+}
+
+bool float_loops_avx512() {
+  static const bool avx512 = cpu_supports(true);
+  return avx512 && !avx2_only.load(std::memory_order_relaxed);
+}
+
+void use_avx2_float_loops(bool only_avx2) { avx2_only.store(only_avx2, std::memory_order_relaxed); }
+
+}  // namespace erlvlm::reward::kernels
