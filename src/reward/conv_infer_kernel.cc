@@ -199,26 +199,29 @@ ERLVLM_INFER_TARGET float head_dot(const T* x, const float* w, int64_t n) {
 // The float loops for CPUs with AVX2 and FMA but no AVX-512 (AMD's Zen 2 and 3, Intel's client
 // cores). With 16 vector registers of 8 lanes a block of 16 filters takes two, so a pass runs
 // one block at a time: 6 pixels x 2 accumulators + 2 weights + the broadcast input = 15
-// registers, 12 FMAs for 8 loads. Each row's input stays in L1 while its blocks run in turn.
+// registers, 12 FMAs for 8 loads.
 #define ERLVLM_AVX2_TARGET __attribute__((target("avx2,fma")))
 namespace avx2 {
 constexpr int kPixelsPerPass = 6;
 
-template <int P, int PS>
-ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const float* window, const Geometry& g,
-                                                                         const float* w, const float* bias,
-                                                                         float* out) {
+// P output pixels against one block: window[i] is pixel i's input window. The pixels follow
+// one another in the image's output order, so they may span rows (rows of 8, conv4's, ran as 6
+// + 2 or 4 + 4: 8 accumulators cannot hide the FMAs' latency, 66 GFLOP/s against 83).
+template <int P>
+ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const float* const* window,
+                                                                         const Geometry& g, const float* w,
+                                                                         const float* bias, float* out) {
   __m256 lo[P], hi[P];
 #pragma GCC unroll 8
   for (int i = 0; i < P; ++i) lo[i] = _mm256_loadu_ps(bias), hi[i] = _mm256_loadu_ps(bias + 8);
   for (int64_t ky = 0; ky < g.kernel; ++ky) {
-    const float* row = window + ky * g.row_stride;
+    const int64_t row = ky * g.row_stride;
     const float* wk = w + ky * g.row_units * g.blocks * 16;
     for (int64_t u = 0; u < g.row_units; ++u, wk += g.blocks * 16) {
       const __m256 w_lo = _mm256_loadu_ps(wk), w_hi = _mm256_loadu_ps(wk + 8);
 #pragma GCC unroll 8
       for (int i = 0; i < P; ++i) {
-        const __m256 a = _mm256_broadcast_ss(row + i * (PS ? PS : g.pixel_step) + u);
+        const __m256 a = _mm256_broadcast_ss(window[i] + row + u);
         lo[i] = _mm256_fmadd_ps(a, w_lo, lo[i]);
         hi[i] = _mm256_fmadd_ps(a, w_hi, hi[i]);
       }
@@ -232,53 +235,41 @@ ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const f
   }
 }
 
-template <int PS>
-ERLVLM_AVX2_TARGET void rows(const float* images, int64_t n, int64_t height, int64_t width, int64_t channels,
-                             int64_t stride, const Geometry& g, const float* units, const float* bias,
-                             float* const* out) {
+ERLVLM_AVX2_TARGET void pixels(const float* images, int64_t n, int64_t height, int64_t width, int64_t channels,
+                               int64_t stride, const Geometry& g, const float* units, const float* bias,
+                               float* const* out) {
   constexpr int P = kPixelsPerPass;
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
-  for (int64_t img = 0; img < n; ++img)
-    for (int64_t oy = 0; oy < oh; ++oy) {
-      const float* row = images + ((img * height + oy * stride) * width) * channels;
-      const int64_t out_row = (img * oh + oy) * ow * g.out_stride;
+  const int64_t count = oh * ow;
+  // Every output pixel's input window, reused from call to call.
+  thread_local std::vector<const float*> windows;
+  windows.resize(static_cast<size_t>(count));
+  for (int64_t img = 0; img < n; ++img) {
+    const float* image = images + img * height * width * channels;
+    for (int64_t oy = 0, p = 0; oy < oh; ++oy)
+      for (int64_t ox = 0; ox < ow; ++ox, ++p) windows[p] = image + oy * stride * g.row_stride + ox * g.pixel_step;
+    // A band of about a row's pixels runs block by block: its inputs stay in the first-level
+    // cache while each block's weights stream past them.
+    const int64_t band = std::max<int64_t>(P, (ow + P - 1) / P * P);
+    for (int64_t p0 = 0; p0 < count; p0 += band) {
+      const int64_t p1 = std::min(count, p0 + band);
       for (int64_t b = 0; b < g.blocks; ++b) {
         const float* w = units + b * 16;
         const float* bb = bias + b * 16;
-        float* o = out[b] + out_row;
-        // A short last pass (1-3 pixels) loads the weights for few products: the last full
-        // pass and it run as two of 4-5 pixels instead (conv4's rows of 8: 63 -> 81 GFLOP/s).
-        const int64_t rem = ow % P, full = ow / P - (ow > P && rem > 0 && rem < 4 ? 1 : 0);
-        int64_t ox = 0;
-        for (; ox < full * P; ox += P) block_pass<P, PS>(row + ox * g.pixel_step, g, w, bb, o + g.out_stride * ox);
-        while (ox < ow) {
-          const int64_t left = ow - ox, count = left > P ? left - left / 2 : left;
-          const float* in = row + ox * g.pixel_step;
-          float* at = o + g.out_stride * ox;
-          switch (count) {  // a pass of exactly that many pixels
-            case 6: block_pass<6, PS>(in, g, w, bb, at); break;
-            case 5: block_pass<5, PS>(in, g, w, bb, at); break;
-            case 4: block_pass<4, PS>(in, g, w, bb, at); break;
-            case 3: block_pass<3, PS>(in, g, w, bb, at); break;
-            case 2: block_pass<2, PS>(in, g, w, bb, at); break;
-            default: block_pass<1, PS>(in, g, w, bb, at); break;
-          }
-          ox += count;
+        float* o = out[b] + img * count * g.out_stride;
+        int64_t p = p0;
+        for (; p + P <= p1; p += P) block_pass<P>(&windows[p], g, w, bb, o + g.out_stride * p);
+        // The image's last pixels, in one pass of exactly that many.
+        switch (p1 - p) {
+          case 5: block_pass<5>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          case 4: block_pass<4>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          case 3: block_pass<3>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          case 2: block_pass<2>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          case 1: block_pass<1>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          default: break;
         }
       }
     }
-}
-
-using RowsFn = decltype(&rows<0>);
-
-// The nets' pixel steps fixed at compile time, as in rows_for.
-RowsFn rows_for(int64_t pixel_step) {
-  switch (pixel_step) {
-    case 9: return rows<9>;
-    case 32: return rows<32>;
-    case 64: return rows<64>;
-    case 128: return rows<128>;
-    default: return rows<0>;
   }
 }
 
@@ -361,8 +352,8 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
   if constexpr (!kBf16) {
     if (!float_loops_avx512())
-      return avx2::rows_for(g.pixel_step)(images, n, height, width, channels_, stride_, g, units_.data(),
-                                          bias_.data(), block_out.data());
+      return avx2::pixels(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(),
+                          block_out.data());
   }
   // Groups of 3 blocks where their passes of 8 pixels fill the rows and 4 blocks' passes of 6
   // would not: conv4's rows of 8 pixels otherwise end in a pass of 2 that loads 4 weight

@@ -8,7 +8,8 @@
 // for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer broadcasts each input (a pair
 // of them in bf16) once against up to 64 filters, accumulates in float, and fuses the bias and
 // the ReLU into the store. On AVX2 (16 registers of 8 lanes) a pass takes one block of 16
-// filters: 83-88 GFLOP/s a core on a Zen 2 VM against oneDNN's ~52 over the whole net. A
+// filters over 6 pixels that may span rows: 80-83 GFLOP/s a core on a Zen 2 VM in every
+// layer, against oneDNN's ~52 over the whole net. A
 // torch-free translation unit: the vector code is compiled per function (target attributes)
 // and reached only where the CPU has what the precision needs (inference_kernels_available).
 #include <cstdint>

@@ -128,8 +128,8 @@ TEST(ConvF32, MatchesTorchOnTheNetsShapesAndOthers) {
   expect_every_shape_matches_torch<float>();
 }
 
-// The AVX2 loops (CPUs without AVX-512) on every CPU that has AVX2: passes of 6 pixels, one
-// block of 16 filters at a time, and every tail of the rows above.
+// The AVX2 loops (CPUs without AVX-512) on every CPU that has AVX2: passes of 6 pixels that run
+// on across rows, one block of 16 filters at a time, the images above ending in every tail.
 TEST(ConvF32, Avx2LoopsMatchTorchOnTheNetsShapesAndOthers) {
   if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
   use_avx2_float_loops(true);
