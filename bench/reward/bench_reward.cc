@@ -119,7 +119,7 @@ void BM_ConvWeightGrad(benchmark::State& state) {
   const Shape shapes[] = {{3, 16, 5, 3, 224}, {16, 32, 3, 2, 74}, {32, 64, 3, 2, 36}, {64, 128, 3, 2, 17}};
   const Shape s = shapes[state.range(0) - 1];
   const bool by_hand = state.range(1) != 0;
-  if (by_hand && !kernels::conv_weight_grad_available()) return state.SkipWithError("no AVX-512F on this CPU");
+  if (by_hand && !kernels::conv_weight_grad_available()) return state.SkipWithError("neither AVX-512 nor AVX2 on this CPU");
   torch::set_num_threads(1);
   const int64_t n = 64;
   torch::manual_seed(3);

@@ -94,7 +94,6 @@ __attribute__((target("avx512f"))) void relu_gradient(const float* dy, const flo
 // The same loops for CPUs with AVX2 and FMA but no AVX-512: 16 registers of 8 lanes, so a tile
 // is R <= 6 inputs against one block of 16 filters (two vectors): 2R accumulators, two
 // gradient vectors and the broadcast input.
-#define ERLVLM_AVX2_TARGET __attribute__((target("avx2,fma")))
 namespace avx2 {
 template <int R>
 ERLVLM_AVX2_TARGET void accumulate(const Image& im, int64_t oy0, int64_t oy1, int64_t offset, int64_t b0,
@@ -158,7 +157,6 @@ ERLVLM_AVX2_TARGET void relu_gradient(const float* dy, const float* relu_out, in
   }
 }
 }  // namespace avx2
-#undef ERLVLM_AVX2_TARGET
 }  // namespace
 
 bool conv_weight_grad_available() { return float_loops_available(); }

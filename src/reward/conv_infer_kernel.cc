@@ -200,7 +200,6 @@ ERLVLM_INFER_TARGET float head_dot(const T* x, const float* w, int64_t n) {
 // cores). With 16 vector registers of 8 lanes a block of 16 filters takes two, so a pass runs
 // one block at a time: 6 pixels x 2 accumulators + 2 weights + the broadcast input = 15
 // registers, 12 FMAs for 8 loads.
-#define ERLVLM_AVX2_TARGET __attribute__((target("avx2,fma")))
 namespace avx2 {
 constexpr int kPixelsPerPass = 6;
 
@@ -235,9 +234,9 @@ ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const f
   }
 }
 
-ERLVLM_AVX2_TARGET void pixels(const float* images, int64_t n, int64_t height, int64_t width, int64_t channels,
-                               int64_t stride, const Geometry& g, const float* units, const float* bias,
-                               float* const* out) {
+ERLVLM_AVX2_TARGET void conv_pixels(const float* images, int64_t n, int64_t height, int64_t width,
+                                    int64_t channels, int64_t stride, const Geometry& g, const float* units,
+                                    const float* bias, float* const* out) {
   constexpr int P = kPixelsPerPass;
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   const int64_t count = oh * ow;
@@ -285,7 +284,6 @@ ERLVLM_AVX2_TARGET float head_dot(const float* x, const float* w, int64_t n) {
   return _mm_cvtss_f32(_mm_add_ss(quarter, _mm_movehdup_ps(quarter)));
 }
 }  // namespace avx2
-#undef ERLVLM_AVX2_TARGET
 
 }  // namespace
 
@@ -352,8 +350,8 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
   if constexpr (!kBf16) {
     if (!float_loops_avx512())
-      return avx2::pixels(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(),
-                          block_out.data());
+      return avx2::conv_pixels(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(),
+                               block_out.data());
   }
   // Groups of 3 blocks where their passes of 8 pixels fill the rows and 4 blocks' passes of 6
   // would not: conv4's rows of 8 pixels otherwise end in a pass of 2 that loads 4 weight

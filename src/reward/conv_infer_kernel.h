@@ -1,17 +1,16 @@
 #pragma once
 // The image CNN's inference by hand (and, in float, a fit's forward: ConvReluByHand in
-// ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two
-// products per float lane) or in float (AVX-512 FMAs; AVX2's on CPUs without AVX-512:
-// float_isa.h). oneDNN's kernels ran conv1 (3 input
-// channels) at a fraction of the machine's speed and the later layers at about half of what
-// these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s a core in bf16, against 422
-// for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer broadcasts each input (a pair
-// of them in bf16) once against up to 64 filters, accumulates in float, and fuses the bias and
-// the ReLU into the store. On AVX2 (16 registers of 8 lanes) a pass takes one block of 16
-// filters over 6 pixels that may span rows: 80-83 GFLOP/s a core on a Zen 2 VM in every
-// layer, against oneDNN's ~52 over the whole net. A
-// torch-free translation unit: the vector code is compiled per function (target attributes)
-// and reached only where the CPU has what the precision needs (inference_kernels_available).
+// ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two products per float
+// lane) or in float (AVX-512 FMAs; AVX2's on CPUs without AVX-512: float_isa.h). oneDNN's
+// kernels ran conv1 (3 input channels) at a fraction of the machine's speed and the later
+// layers at about half of what these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s
+// a core in bf16, against 422 for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer
+// broadcasts each input (a pair of them in bf16) once against up to 64 filters, accumulates in
+// float, and fuses the bias and the ReLU into the store. On AVX2 (16 registers of 8 lanes) a
+// pass takes one block of 16 filters over 6 pixels that may span rows: 78-85 GFLOP/s a core on
+// a Zen 2 VM in every layer, against oneDNN's ~52 over the whole net. A torch-free translation
+// unit: the vector code is compiled per function (target attributes) and reached only where the
+// CPU has what the precision needs (inference_kernels_available).
 #include <cstdint>
 #include <cstring>
 #include <type_traits>

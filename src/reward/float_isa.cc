@@ -24,8 +24,8 @@ bool float_loops_available() {
 }
 
 bool float_loops_avx512() {
-  static const bool avx512 = cpu_supports(true);
-  return avx512 && !avx2_only.load(std::memory_order_relaxed);
+  static const bool avx512 = cpu_supports(true), avx2 = cpu_supports(false);
+  return avx512 && !(avx2 && avx2_only.load(std::memory_order_relaxed));
 }
 
 void use_avx2_float_loops(bool only_avx2) { avx2_only.store(only_avx2, std::memory_order_relaxed); }

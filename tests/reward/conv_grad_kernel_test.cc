@@ -71,7 +71,7 @@ TEST(ConvWeightGrad, ThroughTheReluMatchesAutogradAndWritesItsGradient) {
 // CPU that has AVX2, with and without the ReLU.
 TEST(ConvWeightGrad, Avx2LoopsMatchAutograd) {
   if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX2 on this CPU";
-  kernels::use_avx2_float_loops(true);
+  kernels::Avx2FloatLoopsScope avx2;
   for (bool relu : {false, true}) {
     expect_weight_grads_match(3, 16, 5, 3, 224, 2, relu);  // tiles of 5
     expect_weight_grads_match(16, 32, 3, 2, 74, 2, relu);  // 6, two blocks
@@ -79,14 +79,13 @@ TEST(ConvWeightGrad, Avx2LoopsMatchAutograd) {
     expect_weight_grads_match(7, 48, 1, 1, 9, 2, relu);    // tiles of 1; 3 blocks
     expect_weight_grads_match(2, 16, 2, 1, 10, 2, relu);   // a row of 4: tiles of 4
     expect_weight_grads_match(3, 16, 1, 1, 6, 1, relu);    // a row of 3: tiles of 3
+    expect_weight_grads_match(7, 16, 2, 1, 9, 2, relu);    // a row of 14: tiles of 2
   }
-  kernels::use_avx2_float_loops(false);
 }
 
 // The whole net's gradients in a float fit (the kernel's weight gradients, oneDNN's input
 // gradients) against the same maths written with torch's functional convolution.
-TEST(ConvWeightGrad, TheNetsFitGradientsAreAutogradsOwn) {
-  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+void expect_fit_gradients_are_autograds_own() {
   torch::manual_seed(5);
   ImageRewardNet net(64);
   auto x = torch::rand({6, 3, 64, 64}).contiguous(torch::MemoryFormat::ChannelsLast);
@@ -107,6 +106,17 @@ TEST(ConvWeightGrad, TheNetsFitGradientsAreAutogradsOwn) {
     EXPECT_LT((own[i] - expected).abs().max().item<double>(), 1e-4 * expected.abs().max().item<double>())
         << "parameter " << i;
   }
+}
+
+TEST(ConvWeightGrad, TheNetsFitGradientsAreAutogradsOwn) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  expect_fit_gradients_are_autograds_own();
+}
+
+TEST(ConvWeightGrad, TheNetsFitGradientsAreAutogradsOwnWithTheAvx2Loops) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX2 on this CPU";
+  kernels::Avx2FloatLoopsScope avx2;
+  expect_fit_gradients_are_autograds_own();
 }
 
 }  // namespace

@@ -106,16 +106,19 @@ void expect_every_shape_matches_torch() {
   expect_matches_torch<T>({3, 5, 3, 26, 41, 5}, 1);
   expect_matches_torch<T>({5, 3, 1, 7, 30, 2, 48}, 2);  // 6 blocks: a pass of 4 and one of 2
   expect_matches_torch<T>({6, 2, 1, 5, 16, 1, 80}, 1);  // 5 blocks: 4 and 1
-  // The nets' own layers run loops with their pixel step fixed at compile time (a fit's conv1
-  // of one member, the inference's of three, conv2-conv4), in passes of 16, 8, 12, 6 and 8
-  // pixels: rows of every length up to two passes, so that each of those loops runs every tail.
+  // The nets' own layers run AVX-512 loops with their pixel step fixed at compile time (a fit's
+  // conv1 of one member, the inference's of three, conv2-conv4), in passes of 16, 8, 12, 6 and
+  // 8 pixels: rows of every length up to two passes, so that each of those loops runs every
+  // tail. One output row and two: the AVX2 loops' passes of 6 run across rows, and these
+  // images' pixel counts end in every remainder of 6.
   struct Layer { int64_t channels, kernel, stride, banks, filters, pass; };
   for (const Layer l : {Layer{3, 5, 3, 1, 16, 16}, Layer{3, 5, 3, 3, 16, 8}, Layer{16, 3, 2, 1, 32, 12},
                         Layer{32, 3, 2, 1, 64, 6}, Layer{64, 3, 2, 1, 128, 8}})
-    for (int64_t ow = 1; ow <= 2 * l.pass; ++ow) {
-      const int64_t width = (ow - 1) * l.stride + l.kernel;
-      expect_matches_torch<T>({l.channels, l.kernel, l.stride, l.kernel + l.stride, width, l.banks, l.filters}, 1);
-    }
+    for (int64_t height : {l.kernel, l.kernel + l.stride})
+      for (int64_t ow = 1; ow <= 2 * l.pass; ++ow) {
+        const int64_t width = (ow - 1) * l.stride + l.kernel;
+        expect_matches_torch<T>({l.channels, l.kernel, l.stride, height, width, l.banks, l.filters}, 1);
+      }
 }
 
 TEST(ConvBf16, MatchesTorchOnTheNetsShapesAndOthers) {
@@ -132,9 +135,8 @@ TEST(ConvF32, MatchesTorchOnTheNetsShapesAndOthers) {
 // on across rows, one block of 16 filters at a time, the images above ending in every tail.
 TEST(ConvF32, Avx2LoopsMatchTorchOnTheNetsShapesAndOthers) {
   if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
-  use_avx2_float_loops(true);
+  Avx2FloatLoopsScope avx2;
   expect_every_shape_matches_torch<float>();
-  use_avx2_float_loops(false);
 }
 
 TEST(ConvBf16, RefusesToRunUnpackedOrBadShapes) {

@@ -5,7 +5,9 @@
 #include <filesystem>
 #include <fstream>
 
+#include "conv_infer_kernel.h"
 #include "erlvlm/core/system.h"
+#include "float_isa.h"
 #include "test_util.h"
 
 namespace erlvlm::reward {
@@ -94,10 +96,10 @@ void change_weights(RewardEnsemble& ens, const std::string& change) {
   }
 }
 
-// Float inference (every layer by hand on AVX-512 CPUs) gives the members' own forward (torch's
-// convolutions) to float rounding, at batch 1 and in batches over one core or two, and follows
-// optimiser-like in-place changes of the weights.
-TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) {
+// Float inference (every layer by hand on AVX-512 and AVX2 CPUs) gives the members' own forward
+// (torch's convolutions) to float rounding, at batch 1 and in batches over one core or two, and
+// follows optimiser-like in-place changes of the weights.
+void expect_float_inference_is_the_nets_forward() {
   auto ens = spread_ensemble(96);
   auto images = random_images(64, 96, 6);
   auto forward = [&] {
@@ -121,6 +123,15 @@ TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) {
     EXPECT_GT((after - before).abs().mean().item<double>(), 0.02) << change;
     EXPECT_LT((after - forward()).abs().max().item<double>(), 2e-5) << change;
   }
+}
+
+TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) { expect_float_inference_is_the_nets_forward(); }
+
+// The AVX2 loops and head on any CPU with AVX2.
+TEST(RewardEnsemble, FloatInferenceWithTheAvx2LoopsIsTheNetsForward) {
+  if (!kernels::inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
+  kernels::Avx2FloatLoopsScope avx2;
+  expect_float_inference_is_the_nets_forward();
 }
 
 TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
