@@ -9,6 +9,7 @@
 #include "conv_shape.h"
 #include "float_isa.h"
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
 
 namespace erlvlm::reward::kernels {
 
@@ -206,15 +207,16 @@ constexpr int kPixelsPerPass = 6;
 // P output pixels against one block: window[i] is pixel i's input window. The pixels follow
 // one another in the image's output order, so they may span rows (rows of 8, conv4's, ran as 6
 // + 2 or 4 + 4: 8 accumulators cannot hide the FMAs' latency, 66 GFLOP/s against 83).
+// `image` is added to each window: the table of windows is the first image's, made once a call.
 template <int P>
-ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const float* const* window,
+ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const float* const* window, int64_t image,
                                                                          const Geometry& g, const float* w,
                                                                          const float* bias, float* out) {
   __m256 lo[P], hi[P];
 #pragma GCC unroll 8
   for (int i = 0; i < P; ++i) lo[i] = _mm256_loadu_ps(bias), hi[i] = _mm256_loadu_ps(bias + 8);
   for (int64_t ky = 0; ky < g.kernel; ++ky) {
-    const int64_t row = ky * g.row_stride;
+    const int64_t row = image + ky * g.row_stride;
     const float* wk = w + ky * g.row_units * g.blocks * 16;
     for (int64_t u = 0; u < g.row_units; ++u, wk += g.blocks * 16) {
       const __m256 w_lo = _mm256_loadu_ps(wk), w_hi = _mm256_loadu_ps(wk + 8);
@@ -240,16 +242,16 @@ ERLVLM_AVX2_TARGET void conv_pixels(const float* images, int64_t n, int64_t heig
   constexpr int P = kPixelsPerPass;
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   const int64_t count = oh * ow;
-  // Every output pixel's input window, reused from call to call.
+  // Every output pixel's input window in the first image; the buffer reused from call to call.
   thread_local std::vector<const float*> windows;
   windows.resize(static_cast<size_t>(count));
+  for (int64_t oy = 0, p = 0; oy < oh; ++oy)
+    for (int64_t ox = 0; ox < ow; ++ox, ++p) windows[p] = images + oy * stride * g.row_stride + ox * g.pixel_step;
+  // A band of about a row's pixels runs block by block: its inputs stay in the first-level
+  // cache while each block's weights stream past them.
+  const int64_t band = std::max<int64_t>(P, (ow + P - 1) / P * P);
   for (int64_t img = 0; img < n; ++img) {
-    const float* image = images + img * height * width * channels;
-    for (int64_t oy = 0, p = 0; oy < oh; ++oy)
-      for (int64_t ox = 0; ox < ow; ++ox, ++p) windows[p] = image + oy * stride * g.row_stride + ox * g.pixel_step;
-    // A band of about a row's pixels runs block by block: its inputs stay in the first-level
-    // cache while each block's weights stream past them.
-    const int64_t band = std::max<int64_t>(P, (ow + P - 1) / P * P);
+    const int64_t image = img * height * width * channels;
     for (int64_t p0 = 0; p0 < count; p0 += band) {
       const int64_t p1 = std::min(count, p0 + band);
       for (int64_t b = 0; b < g.blocks; ++b) {
@@ -257,14 +259,14 @@ ERLVLM_AVX2_TARGET void conv_pixels(const float* images, int64_t n, int64_t heig
         const float* bb = bias + b * 16;
         float* o = out[b] + img * count * g.out_stride;
         int64_t p = p0;
-        for (; p + P <= p1; p += P) block_pass<P>(&windows[p], g, w, bb, o + g.out_stride * p);
+        for (; p + P <= p1; p += P) block_pass<P>(&windows[p], image, g, w, bb, o + g.out_stride * p);
         // The image's last pixels, in one pass of exactly that many.
         switch (p1 - p) {
-          case 5: block_pass<5>(&windows[p], g, w, bb, o + g.out_stride * p); break;
-          case 4: block_pass<4>(&windows[p], g, w, bb, o + g.out_stride * p); break;
-          case 3: block_pass<3>(&windows[p], g, w, bb, o + g.out_stride * p); break;
-          case 2: block_pass<2>(&windows[p], g, w, bb, o + g.out_stride * p); break;
-          case 1: block_pass<1>(&windows[p], g, w, bb, o + g.out_stride * p); break;
+          case 5: block_pass<5>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
+          case 4: block_pass<4>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
+          case 3: block_pass<3>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
+          case 2: block_pass<2>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
+          case 1: block_pass<1>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
           default: break;
         }
       }
@@ -289,10 +291,7 @@ ERLVLM_AVX2_TARGET float head_dot(const float* x, const float* w, int64_t n) {
 
 bool inference_kernels_available(bool bf16) {
 #if defined(__x86_64__) && defined(__GNUC__)
-  if (bf16)
-    return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
-           __builtin_cpu_supports("avx512bf16");
-  return float_loops_available();
+  return bf16 ? cpu_has_avx512() && cpu_has_native_bf16() : float_loops_available();
 #else
   (void)bf16;
   return false;

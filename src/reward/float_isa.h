@@ -8,6 +8,8 @@
 
 namespace erlvlm::reward::kernels {
 
+// AVX-512F and BW (every AVX-512 server CPU since 2017 has both), whatever the override says.
+bool cpu_has_avx512();
 bool float_loops_available();
 // Whether they run at AVX-512's width: the CPU has it and use_avx2_float_loops did not say no.
 bool float_loops_avx512();
