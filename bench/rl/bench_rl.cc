@@ -3,8 +3,6 @@
 // Arguments: OpenMP threads (oneDNN: the policies' sgemm) and OpenBLAS threads.
 #include <benchmark/benchmark.h>
 
-#include "erlvlm/core/system.h"
-#include "erlvlm/reward/cpu_memory.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/rl/dense.h"
 #include "erlvlm/rl/sac.h"
@@ -111,13 +109,3 @@ BENCHMARK(BM_SacUpdateColdCaches)->ArgName("omp")->Arg(1)->Arg(2)->Unit(benchmar
 BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
     ->Args({1, 1000, 1})->Args({1, 10000, 1})->Args({1, 1000, 2})->Args({1, 10000, 2})->Args({2, 10000, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
-
-int main(int argc, char** argv) {
-  erlvlm::flush_subnormals_to_zero();
-  erlvlm::keep_freed_memory_for_reuse();
-  erlvlm::reward::cache_large_cpu_blocks();
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}

@@ -1,8 +1,12 @@
 // The compressed frame store of the paper preset: zstd level 1 on rendered 224 px frames (as
-// stored, planar), per frame. Compression runs at every env step; decompression at relabelling.
+// stored, planar), per frame. Compression runs at every env step; decompression at relabelling,
+// which BM_Relabel times whole, as the loop runs it.
 #include <benchmark/benchmark.h>
+#include <torch/torch.h>
 
+#include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
+#include "erlvlm/reward/ensemble.h"
 #include "erlvlm/train/frame_store.h"
 
 using namespace erlvlm;
@@ -49,7 +53,37 @@ void BM_DecompressFrame(benchmark::State& state) {
   for (auto _ : state) store.get(i++ % 10, out.data());
 }
 
+// The paper preset's relabelling of 2,048 stored frames (the 10 above, in turn), per frame:
+// chunks of reward_infer_batch (256) slots decoded on every core, then the 3 members' rewards
+// at 224 px in float (the paper preset's reward_infer_precision=auto on a CPU without
+// AVX512-BF16; bf16:1 where it has it). compare.py divides the time by the 2,048 frames.
+void BM_Relabel(benchmark::State& state) {
+  const auto& f = frames();
+  const int64_t count = 2048, batch = 256, frame_bytes = static_cast<int64_t>(f[0].size());
+  reward::set_compute_threads(static_cast<int>(state.range(0)));
+  train::CompressedFrames store(count, frame_bytes);
+  for (int64_t slot = 0; slot < count; ++slot) store.put(slot, f[slot % 10].data());
+  reward::RewardEnsemble ensemble{reward::NetSpec{}};
+  if (state.range(1) != 0) {
+    if (!cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
+    ensemble.set_inference_bf16(true);
+  }
+  auto slots = torch::arange(count, torch::kInt64);
+  auto relabel_all = [&] {
+    for (int64_t start = 0; start < count; start += batch) {
+      auto chunk = torch::empty({batch, 3, 224, 224}, torch::kUInt8);
+      store.get_many(slots.data_ptr<int64_t>() + start, batch, chunk.data_ptr<uint8_t>());
+      benchmark::DoNotOptimize(ensemble.mean_rewards(chunk, batch));
+    }
+  };
+  relabel_all();
+  for (auto _ : state) relabel_all();
+  state.counters["frames/s"] = benchmark::Counter(static_cast<double>(count), benchmark::Counter::kIsIterationInvariantRate);
+}
+
 }  // namespace
 
 BENCHMARK(BM_CompressFrame)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_DecompressFrame)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_Relabel)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -1,5 +1,6 @@
 #include "erlvlm/train/frame_store.h"
 
+#include <ATen/Parallel.h>
 #include <zstd.h>
 
 #include "erlvlm/core/error.h"
@@ -46,6 +47,12 @@ void CompressedFrames::get(int64_t slot, uint8_t* frame) const {
   const size_t n = ZSTD_decompressDCtx(context.dctx, frame, static_cast<size_t>(frame_bytes_), in.data(), in.size());
   if (ZSTD_isError(n) || n != static_cast<size_t>(frame_bytes_))
     throw Error("frame store: slot " + std::to_string(slot) + " does not decompress to a frame");
+}
+
+void CompressedFrames::get_many(const int64_t* slots, int64_t count, uint8_t* out) const {
+  at::parallel_for(0, count, 16, [&](int64_t lo, int64_t hi) {
+    for (int64_t i = lo; i < hi; ++i) get(slots[i], out + i * frame_bytes_);
+  });
 }
 
 bool CompressedFrames::has(int64_t slot) const {

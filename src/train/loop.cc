@@ -600,12 +600,13 @@ void Loop::relabel() {
         const int64_t n = 3 * image_size_ * image_size_;
         const int64_t* slot = slots.data_ptr<int64_t>();
         uint8_t* out = frames.data_ptr<uint8_t>();
-        // Decoding runs on every core; rendering has one EGL context, so it stays on this thread
-        // (a grain above the count runs inline).
-        const int64_t count = slots.size(0), grain = packed_frames_ ? 16 : count + 1;
-        at::parallel_for(0, count, grain, [&](int64_t lo, int64_t hi) {
-          for (int64_t i = lo; i < hi; ++i) frame_of(slot[i], out + i * n);
-        });
+        // Decoding runs on every core (bench_train's BM_Relabel times this path); rendering has
+        // one EGL context, so it stays on this thread.
+        if (packed_frames_) {
+          packed_frames_->get_many(slot, slots.size(0), out);
+        } else {
+          for (int64_t i = 0; i < slots.size(0); ++i) frame_of(slot[i], out + i * n);
+        }
         return ensemble_->mean_rewards(frames, batch);
       },
       batch);
