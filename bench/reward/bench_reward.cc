@@ -112,37 +112,72 @@ void BM_ConvLayer(benchmark::State& state) {
   run_conv_layer<float>(state);
 }
 
-// One layer's weight and bias gradients for 64 images, by hand (arg 1 = 1) or by oneDNN through
-// torch's convolution_backward (0). Args: the layer (1-4), by hand.
-void BM_ConvWeightGrad(benchmark::State& state) {
+// One of the 224 px net's layers (1-4) for 64 images, on one thread: its input, weights and
+// output gradient, and the FLOPs of one of its gradients.
+struct LayerGradients {
   struct Shape { int64_t channels, filters, kernel, stride, input; };
-  const Shape shapes[] = {{3, 16, 5, 3, 224}, {16, 32, 3, 2, 74}, {32, 64, 3, 2, 36}, {64, 128, 3, 2, 17}};
-  const Shape s = shapes[state.range(0) - 1];
+  Shape s;
+  int64_t n = 64, side;
+  torch::Tensor x, w, dy;
+  explicit LayerGradients(int64_t layer) {
+    const Shape shapes[] = {{3, 16, 5, 3, 224}, {16, 32, 3, 2, 74}, {32, 64, 3, 2, 36}, {64, 128, 3, 2, 17}};
+    s = shapes[layer - 1];
+    side = (s.input - s.kernel) / s.stride + 1;
+    torch::set_num_threads(1);
+    torch::manual_seed(3);
+    x = torch::rand({n, s.channels, s.input, s.input}).contiguous(torch::MemoryFormat::ChannelsLast);
+    w = (torch::randn({s.filters, s.channels, s.kernel, s.kernel}) * 0.1).contiguous(torch::MemoryFormat::ChannelsLast);
+    dy = torch::randn({n, s.filters, side, side}).contiguous(torch::MemoryFormat::ChannelsLast);
+  }
+  double flops() const { return 2.0 * n * side * side * s.filters * s.channels * s.kernel * s.kernel; }
+};
+
+// One layer's weight and bias gradients, by hand (arg 1 = 1) or by oneDNN through torch's
+// convolution_backward (0). Args: the layer (1-4), by hand.
+void BM_ConvWeightGrad(benchmark::State& state) {
   const bool by_hand = state.range(1) != 0;
   if (by_hand && !kernels::conv_weight_grad_available()) return state.SkipWithError("neither AVX-512 nor AVX2 on this CPU");
-  torch::set_num_threads(1);
-  const int64_t n = 64;
-  torch::manual_seed(3);
-  auto x = torch::rand({n, s.channels, s.input, s.input}).contiguous(torch::MemoryFormat::ChannelsLast);
-  auto w = (torch::randn({s.filters, s.channels, s.kernel, s.kernel}) * 0.1).contiguous(torch::MemoryFormat::ChannelsLast);
-  const int64_t side = (s.input - s.kernel) / s.stride + 1;
-  auto dy = torch::randn({n, s.filters, side, side}).contiguous(torch::MemoryFormat::ChannelsLast);
+  const LayerGradients l(state.range(0));
+  const auto& s = l.s;
   auto dw = torch::empty({s.filters, s.kernel, s.kernel, s.channels}), db = torch::empty({s.filters});
   for (auto _ : state) {
     if (by_hand) {
-      kernels::conv_weight_grad(x.data_ptr<float>(), dy.data_ptr<float>(), n, s.input, s.input, s.channels, s.filters,
-                                s.kernel, s.stride, dw.data_ptr<float>(), db.data_ptr<float>());
+      kernels::conv_weight_grad(l.x.data_ptr<float>(), l.dy.data_ptr<float>(), l.n, s.input, s.input, s.channels,
+                                s.filters, s.kernel, s.stride, dw.data_ptr<float>(), db.data_ptr<float>());
     } else {
-      benchmark::DoNotOptimize(at::convolution_backward(dy, x, w, std::vector<int64_t>{s.filters}, {s.stride, s.stride},
-                                                        {0, 0}, {1, 1}, false, {0, 0}, 1, {false, true, true}));
+      benchmark::DoNotOptimize(at::convolution_backward(l.dy, l.x, l.w, std::vector<int64_t>{s.filters},
+                                                        {s.stride, s.stride}, {0, 0}, {1, 1}, false, {0, 0}, 1,
+                                                        {false, true, true}));
     }
   }
-  const double flops = 2.0 * n * side * side * s.filters * s.channels * s.kernel * s.kernel;
-  state.counters["GFLOP/s"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["GFLOP/s"] = benchmark::Counter(l.flops() * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+// One layer's input gradient, by hand (arg 1 = 1; AVX2 CPUs without AVX-512) or by oneDNN
+// (0). Args: the layer (2-4: conv1's is never needed), by hand.
+void BM_ConvInputGrad(benchmark::State& state) {
+  const bool by_hand = state.range(1) != 0;
+  if (by_hand && !kernels::conv_input_grad_available()) return state.SkipWithError("by hand on AVX2 CPUs without AVX-512");
+  const LayerGradients l(state.range(0));
+  const auto& s = l.s;
+  const auto w = l.w.contiguous();  // the kernel reads torch's default layout
+  auto dx = torch::empty_like(l.x);
+  for (auto _ : state) {
+    if (by_hand) {
+      kernels::conv_input_grad(l.dy.data_ptr<float>(), w.data_ptr<float>(), l.n, s.input, s.input, s.channels,
+                               s.filters, s.kernel, s.stride, dx.data_ptr<float>());
+    } else {
+      benchmark::DoNotOptimize(at::convolution_backward(l.dy, l.x, l.w, c10::nullopt, {s.stride, s.stride}, {0, 0},
+                                                        {1, 1}, false, {0, 0}, 1, {true, false, false}));
+    }
+  }
+  state.counters["GFLOP/s"] = benchmark::Counter(l.flops() * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
 }  // namespace
 
+BENCHMARK(BM_ConvInputGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{2, 3, 4}, {0, 1}})
+    ->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ConvWeightGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ConvLayer)->ArgNames({"layer", "bf16"})->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1}})

@@ -43,9 +43,9 @@ void fanin_init(torch::nn::Conv2d& conv) {
 }
 // A training convolution with its ReLU, max(conv(x) + bias, 0), float, channels-last, no
 // padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
-// store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient
-// oneDNN's. Against oneDNN's forward, torch's in-place ReLU and its threshold_backward pass:
-// a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
+// store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient by
+// hand on AVX2 CPUs and oneDNN's on AVX-512 ones. Against oneDNN's forward, torch's in-place
+// ReLU and its threshold_backward pass: a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
 struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
                                const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
@@ -87,9 +87,15 @@ struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
                               weight.size(0), weight.size(2), stride, dw.data_ptr<float>(), db.data_ptr<float>(),
                               out.data_ptr<float>(), input_grad ? dy.data_ptr<float>() : nullptr);
     torch::Tensor dx;
-    if (input_grad)
+    if (input_grad && kernels::conv_input_grad_available() && x.size(1) % 16 == 0) {
+      dx = torch::empty_like(x);  // channels-last, as x
+      const auto w = weight.detach().contiguous();
+      kernels::conv_input_grad(dy.data_ptr<float>(), w.data_ptr<float>(), x.size(0), x.size(2), x.size(3), x.size(1),
+                               weight.size(0), weight.size(2), stride, dx.data_ptr<float>());
+    } else if (input_grad) {
       dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
                                                 {0, 0}, 1, {true, false, false}));
+    }
     return {dx, dw, db, torch::Tensor()};
   }
 };

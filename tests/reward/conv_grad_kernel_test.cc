@@ -4,6 +4,8 @@
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
+#include <cmath>
+
 #include "erlvlm/reward/ensemble.h"
 
 namespace erlvlm::reward {
@@ -83,8 +85,45 @@ TEST(ConvWeightGrad, Avx2LoopsMatchAutograd) {
   }
 }
 
-// The whole net's gradients in a float fit (the kernel's weight gradients, oneDNN's input
-// gradients) against the same maths written with torch's functional convolution.
+// The input-gradient kernel (AVX2) against autograd's, over images of height x width.
+void expect_input_grads_match(int64_t channels, int64_t filters, int64_t kernel, int64_t stride, int64_t height,
+                              int64_t width, int64_t images) {
+  SCOPED_TRACE("channels " + std::to_string(channels) + " filters " + std::to_string(filters) + " kernel " +
+               std::to_string(kernel) + " stride " + std::to_string(stride) + " size " + std::to_string(height) + "x" +
+               std::to_string(width));
+  torch::manual_seed(channels + filters + height);
+  auto x = torch::rand({images, channels, height, width}).contiguous(torch::MemoryFormat::ChannelsLast).requires_grad_();
+  auto w = torch::randn({filters, channels, kernel, kernel}) * 0.1;
+  auto y = torch::conv2d(x, w, {}, stride);
+  auto dy = torch::randn(y.sizes()).contiguous(torch::MemoryFormat::ChannelsLast);
+  y.backward(dy);
+  // NaN first: every pixel must be written, those no window reaches with 0.
+  auto dx = torch::full(x.sizes(), std::nanf("")).contiguous(torch::MemoryFormat::ChannelsLast);
+  kernels::conv_input_grad(dy.data_ptr<float>(), w.data_ptr<float>(), images, height, width, channels, filters, kernel,
+                           stride, dx.data_ptr<float>());
+  const auto& expected = x.grad();
+  EXPECT_LT((dx - expected).abs().max().item<double>(), 1e-4 * expected.abs().max().item<double>());
+}
+
+TEST(ConvInputGrad, Avx2LoopsMatchAutogradOnTheNetsShapesAndOthers) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX2 on this CPU";
+  kernels::Avx2FloatLoopsScope avx2;
+  ASSERT_TRUE(kernels::conv_input_grad_available());
+  // The 224 px net's conv2-conv4 (1,296, 289 and 64 output pixels: passes of 6 and tails of 1
+  // and 4; the last input row and column of conv2's 74 reached by no window), then images whose
+  // pixel counts leave tails of 2, 3 and 5, a stride of 1, and several channel blocks.
+  expect_input_grads_match(16, 32, 3, 2, 74, 74, 2);
+  expect_input_grads_match(32, 64, 3, 2, 36, 36, 3);
+  expect_input_grads_match(64, 128, 3, 2, 17, 17, 2);
+  expect_input_grads_match(16, 16, 3, 2, 5, 9, 2);   // 2 x 4 pixels
+  expect_input_grads_match(16, 48, 3, 2, 7, 7, 1);   // 9 pixels
+  expect_input_grads_match(32, 16, 3, 2, 3, 11, 2);  // one row of 5
+  expect_input_grads_match(48, 24, 2, 1, 6, 6, 2);   // stride 1: overlapping windows; 3 blocks
+}
+
+// The whole net's gradients in a float fit (the kernel's weight gradients, input gradients by
+// hand on AVX2 and oneDNN's on AVX-512) against the same maths written with torch's functional
+// convolution.
 void expect_fit_gradients_are_autograds_own() {
   torch::manual_seed(5);
   ImageRewardNet net(64);
