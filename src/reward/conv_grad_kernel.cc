@@ -159,23 +159,27 @@ ERLVLM_AVX2_TARGET void relu_gradient(const float* dy, const float* relu_out, in
 
 // The input gradient of R input pixels (any R <= 6; `step` floats apart in dx) for one block of
 // 16 input channels, over `taps` kernel taps: dx[r] = the sum over taps t and filters f of
-// rows[6t + r][f] * w[t][f][c0 ..], with rows[6t + r] the output gradient of the pixel whose
-// window puts input pixel r under tap t (a row of zeros where none does) and w[t] that tap's
-// [filter][channel] weights. The sums stay in 2R registers across the taps and are stored once.
+// dy_row(t, r)[f] * w[t][f][c0 ..], dy_row(t, r) being the output gradient at offset
+// offsets[6t + r] of the image's, the pixel whose window puts input pixel r under tap t (a row
+// of zeros where none does: offset -1), and w[t] that tap's [filter][channel] weights. The sums
+// stay in 2R registers across the taps and are stored once.
 template <int R>
-ERLVLM_AVX2_TARGET void gather_pixels(const float* const* rows, const float* const* w, int64_t taps, int64_t c0,
-                                      int64_t filters, int64_t channels, float* dx, int64_t step) {
+ERLVLM_AVX2_TARGET void gather_pixels(const float* image_dy, const int64_t* offsets, const float* const* w,
+                                      int64_t taps, int64_t c0, int64_t filters, int64_t channels, const float* zeros,
+                                      float* dx, int64_t step) {
   __m256 lo[R], hi[R];
 #pragma GCC unroll 6
   for (int r = 0; r < R; ++r) lo[r] = hi[r] = _mm256_setzero_ps();
   for (int64_t t = 0; t < taps; ++t) {
-    const float* const* g_rows = rows + 6 * t;
+    const float* rows[R];
+#pragma GCC unroll 6
+    for (int r = 0; r < R; ++r) rows[r] = offsets[6 * t + r] >= 0 ? image_dy + offsets[6 * t + r] : zeros;
     const float* wt = w[t] + c0;
     for (int64_t f = 0; f < filters; ++f) {
       const __m256 w_lo = _mm256_load_ps(wt + f * channels), w_hi = _mm256_load_ps(wt + f * channels + 8);
 #pragma GCC unroll 6
       for (int r = 0; r < R; ++r) {
-        const __m256 g = _mm256_broadcast_ss(g_rows[r] + f);
+        const __m256 g = _mm256_broadcast_ss(rows[r] + f);
         lo[r] = _mm256_fmadd_ps(g, w_lo, lo[r]);
         hi[r] = _mm256_fmadd_ps(g, w_hi, hi[r]);
       }
@@ -187,8 +191,8 @@ ERLVLM_AVX2_TARGET void gather_pixels(const float* const* rows, const float* con
     _mm256_storeu_ps(dx + r * step + 8, hi[r]);
   }
 }
-using GatherPixels = void (*)(const float* const*, const float* const*, int64_t, int64_t, int64_t, int64_t, float*,
-                              int64_t);
+using GatherPixels = void (*)(const float*, const int64_t*, const float* const*, int64_t, int64_t, int64_t, int64_t,
+                              const float*, float*, int64_t);
 constexpr GatherPixels kGatherPixels[] = {nullptr,           &gather_pixels<1>, &gather_pixels<2>, &gather_pixels<3>,
                                           &gather_pixels<4>, &gather_pixels<5>, &gather_pixels<6>};
 }  // namespace avx2
@@ -264,34 +268,43 @@ void conv_input_grad(const float* dy, const float* weight, int64_t n, int64_t he
   thread_local std::vector<float> zeros;
   zeros.assign(static_cast<size_t>(filters), 0.0f);
   // Input pixels x = rho, rho + stride, ... of a row are reached by the same taps (kx = rho,
-  // rho + stride, ...; ky by the row), from consecutive output pixels: tiles of 6 of them.
-  std::vector<const float*> rows(static_cast<size_t>(taps * 6)), w(static_cast<size_t>(taps));
+  // rho + stride, ...; ky by the row), from consecutive output pixels: tiles of 6 of them. Every
+  // image has the same tiles, so their taps and output-gradient offsets are listed once a call.
+  struct Tile {
+    int64_t out, pixels, taps, first;  // dx offset, pixels (<= 6), taps, its first tap's entry
+  };
+  std::vector<Tile> tiles;
+  std::vector<int64_t> offsets;  // 6 a tap: output-gradient rows in the image's, -1: none
+  std::vector<const float*> tap_weights;
+  for (int64_t y = 0; y < height; ++y)
+    for (int64_t rho = 0; rho < std::min(stride, width); ++rho) {
+      const int64_t count = (width - rho + stride - 1) / stride;
+      for (int64_t j0 = 0; j0 < count; j0 += 6) {
+        Tile tile{(y * width + rho + j0 * stride) * channels, std::min<int64_t>(6, count - j0), 0,
+                  static_cast<int64_t>(tap_weights.size())};
+        for (int64_t ky = y % stride; ky < kernel && ky <= y; ky += stride) {
+          const int64_t oy = (y - ky) / stride;
+          if (oy >= oh) continue;
+          for (int64_t kx = rho; kx < kernel; kx += stride) {
+            const int64_t shift = (kx - rho) / stride;  // pixel j's output column: j - shift
+            for (int64_t r = 0; r < 6; ++r) {
+              const int64_t ox = j0 + r - shift;
+              offsets.push_back(r < tile.pixels && ox >= 0 && ox < ow ? (oy * ow + ox) * filters : -1);
+            }
+            tap_weights.push_back(packed.data() + (ky * kernel + kx) * filters * channels);
+            ++tile.taps;
+          }
+        }
+        tiles.push_back(tile);
+      }
+    }
   for (int64_t i = 0; i < n; ++i) {
     const float* image_dy = dy + i * oh * ow * filters;
     float* image_dx = dx + i * image;
-    for (int64_t y = 0; y < height; ++y)
-      for (int64_t rho = 0; rho < std::min(stride, width); ++rho) {
-        const int64_t count = (width - rho + stride - 1) / stride;
-        for (int64_t j0 = 0; j0 < count; j0 += 6) {
-          const int64_t r_count = std::min<int64_t>(6, count - j0);
-          int64_t used = 0;
-          for (int64_t ky = y % stride; ky < kernel && ky <= y; ky += stride) {
-            const int64_t oy = (y - ky) / stride;
-            if (oy >= oh) continue;
-            for (int64_t kx = rho; kx < kernel; kx += stride) {
-              const int64_t shift = (kx - rho) / stride;  // pixel j's output column: j - shift
-              for (int64_t r = 0; r < r_count; ++r) {
-                const int64_t ox = j0 + r - shift;
-                rows[used * 6 + r] = ox >= 0 && ox < ow ? image_dy + (oy * ow + ox) * filters : zeros.data();
-              }
-              w[used++] = packed.data() + (ky * kernel + kx) * filters * channels;
-            }
-          }
-          float* out = image_dx + (y * width + rho + j0 * stride) * channels;
-          for (int64_t c0 = 0; c0 < channels; c0 += 16)
-            avx2::kGatherPixels[r_count](rows.data(), w.data(), used, c0, filters, channels, out + c0, stride * channels);
-        }
-      }
+    for (const Tile& t : tiles)
+      for (int64_t c0 = 0; c0 < channels; c0 += 16)
+        avx2::kGatherPixels[t.pixels](image_dy, offsets.data() + 6 * t.first, tap_weights.data() + t.first, t.taps, c0,
+                                      filters, channels, zeros.data(), image_dx + t.out + c0, stride * channels);
   }
 }
 

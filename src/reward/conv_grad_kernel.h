@@ -3,7 +3,7 @@
 // AVX2).
 // In a reward fit oneDNN 2.6's backward_weights took 46% of the convolutions' time, at 36-51%
 // of the AMD VM's float peak (conv2 and conv3 the slowest). The fit's forward runs by hand too
-// (conv_infer_kernel.h), its input gradients (backward_data) on oneDNN. A torch-free
+// (conv_infer_kernel.h), its input gradients by hand below on AVX2 CPUs. A torch-free
 // translation unit: the AVX-512 and AVX2 code is compiled per function (target attributes) and
 // reached only where the CPU has one of them (conv_weight_grad_available, float_isa.h).
 #include <cstdint>
@@ -26,8 +26,8 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
                       const float* relu_out = nullptr, float* relu_dy = nullptr);
 
 // The input gradient of such a convolution, by hand on AVX2 CPUs without AVX-512 (conv2-conv4
-// of the 224 px net: 58-75 GFLOP/s a core on a Zen 2 VM against oneDNN's backward_data at
-// 55-66, bench_reward's BM_ConvInputGrad; AVX-512 CPUs keep oneDNN's). Each input pixel's
+// of the 224 px net: 65-80 GFLOP/s a core on a Zen 2 VM against oneDNN's backward_data at
+// 55-68, bench_reward's BM_ConvInputGrad; AVX-512 CPUs keep oneDNN's). Each input pixel's
 // gradient is summed in registers over the taps that reach it and stored once. dy [n][oh][ow][filters] (the gradient of the convolution's output, after any ReLU),
 // weight [filters][channels][kernel][kernel] (torch's layout), channels a multiple of 16; writes
 // dx [n][height][width][channels], zero where no window reaches. Runs on the calling thread.
