@@ -58,16 +58,15 @@ void BM_DecompressFrame(benchmark::State& state) {
 // at 224 px in float (the paper preset's reward_infer_precision=auto on a CPU without
 // AVX512-BF16; bf16:1 where it has it). compare.py divides the time by the 2,048 frames.
 void BM_Relabel(benchmark::State& state) {
+  const bool bf16 = state.range(1) != 0;
+  if (bf16 && !cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
   const auto& f = frames();
   const int64_t count = 2048, batch = 256, frame_bytes = static_cast<int64_t>(f[0].size());
   reward::set_compute_threads(static_cast<int>(state.range(0)));
   train::CompressedFrames store(count, frame_bytes);
   for (int64_t slot = 0; slot < count; ++slot) store.put(slot, f[slot % 10].data());
   reward::RewardEnsemble ensemble{reward::NetSpec{}};
-  if (state.range(1) != 0) {
-    if (!cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
-    ensemble.set_inference_bf16(true);
-  }
+  ensemble.set_inference_bf16(bf16);
   auto slots = torch::arange(count, torch::kInt64);
   auto relabel_all = [&] {
     for (int64_t start = 0; start < count; start += batch) {

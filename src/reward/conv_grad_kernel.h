@@ -25,12 +25,14 @@ void conv_weight_grad(const float* x, const float* dy, int64_t n, int64_t height
                       int64_t filters, int64_t kernel, int64_t stride, float* dw, float* db,
                       const float* relu_out = nullptr, float* relu_dy = nullptr);
 
-// The input gradient of such a convolution, by hand on AVX2 CPUs without AVX-512 (conv2-conv4
-// of the 224 px net: 65-80 GFLOP/s a core on a Zen 2 VM against oneDNN's backward_data at
-// 55-68, bench_reward's BM_ConvInputGrad; AVX-512 CPUs keep oneDNN's). Each input pixel's
-// gradient is summed in registers over the taps that reach it and stored once. dy [n][oh][ow][filters] (the gradient of the convolution's output, after any ReLU),
-// weight [filters][channels][kernel][kernel] (torch's layout), channels a multiple of 16; writes
-// dx [n][height][width][channels], zero where no window reaches. Runs on the calling thread.
+// The input gradient of such a convolution, by hand on AVX2 CPUs without AVX-512 (AVX-512 CPUs
+// keep oneDNN's): conv2-conv4 of the 224 px net at 65 / 76 / 66 GFLOP/s a core on a Zen 2 VM
+// against oneDNN's backward_data at 55-56 / 64-67 / 58-59 (bench_reward's BM_ConvInputGrad).
+// Each input pixel's gradient is summed in registers over the taps that reach it and stored
+// once. dy [n][oh][ow][filters] (the gradient of the convolution's output, after any ReLU),
+// weight [filters][channels][kernel][kernel] (torch's layout), channels a multiple of 16;
+// writes dx [n][height][width][channels], zero where no window reaches. Runs on the calling
+// thread; safe from several at once.
 bool conv_input_grad_available();
 void conv_input_grad(const float* dy, const float* weight, int64_t n, int64_t height, int64_t width,
                      int64_t channels, int64_t filters, int64_t kernel, int64_t stride, float* dx);

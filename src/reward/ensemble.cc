@@ -44,7 +44,8 @@ void fanin_init(torch::nn::Conv2d& conv) {
 // A training convolution with its ReLU, max(conv(x) + bias, 0), float, channels-last, no
 // padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
 // store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient by
-// hand on AVX2 CPUs and oneDNN's on AVX-512 ones. Against oneDNN's forward, torch's in-place
+// hand on AVX2 CPUs (input channels a multiple of 16: conv1's is never needed) and oneDNN's on
+// AVX-512 ones. Against oneDNN's forward, torch's in-place
 // ReLU and its threshold_backward pass: a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
 struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
@@ -90,8 +91,14 @@ struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
     if (input_grad && kernels::conv_input_grad_available() && x.size(1) % 16 == 0) {
       dx = torch::empty_like(x);  // channels-last, as x
       const auto w = weight.detach().contiguous();
-      kernels::conv_input_grad(dy.data_ptr<float>(), w.data_ptr<float>(), x.size(0), x.size(2), x.size(3), x.size(1),
-                               weight.size(0), weight.size(2), stride, dx.data_ptr<float>());
+      const int64_t height = x.size(2), width = x.size(3), channels = x.size(1), filters = weight.size(0);
+      const int64_t in_image = height * width * channels, out_image = dy.size(2) * dy.size(3) * filters;
+      // Images spread over the compute threads (a preference fit's backward runs on all of them;
+      // a rating fit's half-batches on one each, where this runs inline).
+      at::parallel_for(0, x.size(0), 1, [&](int64_t lo, int64_t hi) {
+        kernels::conv_input_grad(dy.data_ptr<float>() + lo * out_image, w.data_ptr<float>(), hi - lo, height, width,
+                                 channels, filters, weight.size(2), stride, dx.data_ptr<float>() + lo * in_image);
+      });
     } else if (input_grad) {
       dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
                                                 {0, 0}, 1, {true, false, false}));

@@ -5,6 +5,7 @@
 #include <torch/torch.h>
 
 #include <cmath>
+#include <thread>
 
 #include "erlvlm/reward/ensemble.h"
 
@@ -119,6 +120,32 @@ TEST(ConvInputGrad, Avx2LoopsMatchAutogradOnTheNetsShapesAndOthers) {
   expect_input_grads_match(16, 48, 3, 2, 7, 7, 1);   // 9 pixels
   expect_input_grads_match(32, 16, 3, 2, 3, 11, 2);  // one row of 5
   expect_input_grads_match(48, 24, 2, 1, 6, 6, 2);   // stride 1: overlapping windows; 3 blocks
+  expect_input_grads_match(16, 16, 1, 2, 7, 5, 1);   // a kernel smaller than the stride: gaps
+  expect_input_grads_match(16, 16, 2, 3, 8, 7, 2);
+  expect_input_grads_match(16, 32, 5, 3, 11, 10, 2);  // conv1's kernel and stride
+}
+
+// Rating fits run the kernel on one thread per half-batch, preference fits on all threads at
+// once: calls from two threads give each its own result.
+TEST(ConvInputGrad, CallsFromTwoThreadsAtOnceAgree) {
+  if (!kernels::conv_weight_grad_available()) GTEST_SKIP() << "no AVX2 on this CPU";
+  kernels::Avx2FloatLoopsScope avx2;
+  torch::manual_seed(9);
+  auto w = torch::randn({32, 16, 3, 3});
+  auto dy = torch::randn({4, 36, 36, 32});  // [n][oh][ow][filters]
+  std::vector<torch::Tensor> dx(2);
+  std::vector<std::thread> threads;
+  for (int t = 0; t < 2; ++t)
+    threads.emplace_back([&, t] {
+      dx[t] = torch::empty({4, 74, 74, 16});
+      for (int rep = 0; rep < 3; ++rep)
+        kernels::conv_input_grad(dy.data_ptr<float>(), w.data_ptr<float>(), 4, 74, 74, 16, 32, 3, 2, dx[t].data_ptr<float>());
+    });
+  for (auto& th : threads) th.join();
+  auto one = torch::empty({4, 74, 74, 16});
+  kernels::conv_input_grad(dy.data_ptr<float>(), w.data_ptr<float>(), 4, 74, 74, 16, 32, 3, 2, one.data_ptr<float>());
+  EXPECT_TRUE(torch::equal(dx[0], one));
+  EXPECT_TRUE(torch::equal(dx[1], one));
 }
 
 // The whole net's gradients in a float fit (the kernel's weight gradients, input gradients by

@@ -22,7 +22,9 @@ class CompressedFrames {
   int64_t frame_bytes() const { return frame_bytes_; }
   void put(int64_t slot, const uint8_t* frame);  // compresses `frame_bytes` bytes into the slot
   void get(int64_t slot, uint8_t* frame) const;  // safe from several threads at once
-  // Frames of `count` slots into out[i * frame_bytes], decoded on every compute thread (torch's).
+  // The frames of `count` slots into `out` (count * frame_bytes bytes, slot i's at
+  // i * frame_bytes), decoded on every compute thread (torch's; on this thread alone when
+  // called inside a parallel region).
   void get_many(const int64_t* slots, int64_t count, uint8_t* out) const;
   bool has(int64_t slot) const;
   int64_t compressed_bytes() const { return compressed_bytes_; }  // held now, all slots
