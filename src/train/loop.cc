@@ -244,6 +244,7 @@ class Loop {
   json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
   int64_t fit_reward();  // the passes it ran (0: nothing to learn from yet)
   void relabel();
+  void reset_critic();  // PEBBLE's: a fresh critic, then reset_update SAC updates
   void feedback_round();
   std::string answer_counts_text() const;
   void write_metrics_row(const EvalResult& eval);
@@ -584,6 +585,11 @@ int64_t Loop::fit_reward() {
   }
   reward_opt_ = optimizer_bytes(trainer.optimizer());
   return passes;
+}
+
+void Loop::reset_critic() {
+  agent_->reset_critic();
+  for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) sac_row_.add(agent_->update(*buffer_, step_));
 }
 
 void Loop::relabel() {
@@ -1045,10 +1051,14 @@ TrainResult Loop::run() {
     if (feedback_now && learned()) ep_learned += reward_pending_steps();
     if (step_ == first_feedback) {
       feedback_round();
-      agent_->reset_critic();
-      for (int64_t i = 0; i < config_.get_int("reset_update"); ++i) sac_row_.add(agent_->update(*buffer_, step_));
+      reset_critic();
     } else if (step_ > first_feedback) {
-      if (feedback_now) feedback_round();
+      if (feedback_now) {
+        feedback_round();
+        // Not in the paper: a critic fitted to the previous reward model's labels can keep
+        // values the relabelled buffer no longer supports (docs/TRAIN.md, sweep-into-quick).
+        if (config_.get_bool("reset_critic_each_session")) reset_critic();
+      }
       sac_row_.add(agent_->update(*buffer_, step_));
     } else if (step_ > seed_steps) {
       sac_row_.add(agent_->update_state_entropy(*buffer_, step_, knn_k));

@@ -27,6 +27,9 @@ ConfigSchema train_config_schema() {
       .add_int("max_feedback", 10000, "query budget of the run (segments or pairs asked); a resume may raise it")
       .add_int("segment", 1, "H: frames per rated segment (consecutive frames of one episode)")
       .add_int("reset_update", 100, "gradient steps right after the critic reset (first session)")
+      .add_bool("reset_critic_each_session", false,
+                "also reset the critic (and take reset_update steps) after every later rating session's "
+                "fit and relabelling; not in the paper (PEBBLE resets it once)")
       .add_int("knn_k", 5, "k of the state-entropy k-NN")
       .add_int("eval_frequency", 10000, "env steps between evaluations (a metrics row each)")
       .add_int("num_eval_episodes", 10, "E: episodes per evaluation (deterministic policy)")

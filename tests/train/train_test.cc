@@ -585,6 +585,30 @@ TEST(Train, MetricsShowTheSacUpdatesOfEachRow) {
   EXPECT_GT(std::stod(cell(2, "batch_reward")), 0.0);
 }
 
+// reset_critic_each_session: the later sessions (at 180 and 240 of sessions at 120, 180, 240)
+// reset the critic too, each followed by its reset_update (5) updates; off, as in the paper,
+// only the first does.
+TEST(Train, ResetCriticEachSessionAddsTheResetsUpdatesToLaterSessions) {
+  fs::path paper = scratch("reset-once"), each = scratch("reset-each");
+  train(paper, tiny());
+  train(each, tiny({"reset_critic_each_session=true"}));
+  auto updates = [](const fs::path& dir) {
+    auto rows = lines_of(dir / "metrics.csv");
+    const auto header = split(rows.at(0));
+    const auto at = std::find(header.begin(), header.end(), "sac_updates") - header.begin();
+    std::vector<int> out;
+    for (size_t r = 1; r < rows.size(); ++r) out.push_back(std::stoi(split(rows[r]).at(at)));
+    return out;
+  };
+  const auto once = updates(paper), every = updates(each);
+  ASSERT_EQ(once.size(), 3u);
+  ASSERT_EQ(every.size(), 3u);
+  EXPECT_EQ(every[0], once[0]);
+  EXPECT_EQ(every[1], once[1] + 5);
+  EXPECT_EQ(every[2], once[2] + 5);
+  EXPECT_EQ(resolve_train_config({}, tiny()).get_bool("reset_critic_each_session"), false);
+}
+
 // A checkpoint between two metrics rows (at step 150 of rows at 100, 200, 300) keeps what the
 // open row has summed so far (its training episodes, its SAC updates): the resumed run's rows
 // are the uninterrupted run's.
