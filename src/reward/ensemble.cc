@@ -45,8 +45,8 @@ void fanin_init(torch::nn::Conv2d& conv) {
 // padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
 // store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient by
 // hand on AVX2 CPUs (input channels a multiple of 16: conv1's is never needed) and oneDNN's on
-// AVX-512 ones. Against oneDNN's forward, torch's in-place
-// ReLU and its threshold_backward pass: a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
+// AVX-512 ones. Against oneDNN's forward, torch's in-place ReLU and its threshold_backward
+// pass: a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
 struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
                                const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
