@@ -18,7 +18,8 @@ image_size: 224
 max_episode_steps: 500
 # Frames for the reward model: the reference keeps 200,000 raw 224x224 frames (30 GB; its
 # buffer holds 200,000 steps when it learns from images, not num_train_steps). Here the same
-# 200,000-step buffer keeps them zstd-compressed (lossless, 20-23 KB each: ~4.5 GB), so relabelling
+# 200,000-step buffer keeps them zstd-compressed against the run's first frame (lossless; the
+# fixed camera sees mostly the same scene: ~1-8 KB each, well under 2 GB), so relabelling
 # reads frames instead of re-rendering them (store_frames=false keeps only the simulator states,
 # 0.7 KB a step, and re-renders at ~6 ms a frame).
 replay_capacity: 200000

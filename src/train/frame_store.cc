@@ -8,8 +8,12 @@
 namespace erlvlm::train {
 
 CompressedFrames::CompressedFrames(int64_t capacity, int64_t frame_bytes, int level)
-    : frame_bytes_(frame_bytes), level_(level), cctx_(ZSTD_createCCtx()), slots_(capacity) {
-  if (!cctx_) throw Error("frame store: cannot create a zstd context");
+    : frame_bytes_(frame_bytes), cctx_(ZSTD_createCCtx()), slots_(capacity) {
+  auto* cctx = static_cast<ZSTD_CCtx*>(cctx_);
+  if (!cctx || ZSTD_isError(ZSTD_CCtx_setParameter(cctx, ZSTD_c_compressionLevel, level))) {
+    ZSTD_freeCCtx(cctx);
+    throw Error("frame store: cannot create a zstd context at level " + std::to_string(level));
+  }
 }
 
 CompressedFrames::~CompressedFrames() { ZSTD_freeCCtx(static_cast<ZSTD_CCtx*>(cctx_)); }
@@ -21,18 +25,22 @@ void CompressedFrames::check_slot(int64_t slot) const {
 
 void CompressedFrames::put(int64_t slot, const uint8_t* frame) {
   check_slot(slot);
+  if (reference_.empty()) reference_.assign(frame, frame + frame_bytes_);
+  // Compressed into scratch first: a slot sized to zstd's bound would keep that capacity
+  // (~frame_bytes) for good.
+  scratch_.resize(ZSTD_compressBound(static_cast<size_t>(frame_bytes_)));
+  auto* cctx = static_cast<ZSTD_CCtx*>(cctx_);
+  // A prefix is referenced for one frame only, so it is set again each time; it is hashed
+  // anew each time too (a ZSTD_CDict would keep its tables, but only the experimental API
+  // builds one that is surely raw content). Even so this takes ~0.13 ms a 224 px frame,
+  // less than the ~0.36 ms of compressing without it.
+  size_t n = ZSTD_CCtx_refPrefix(cctx, reference_.data(), reference_.size());
+  if (!ZSTD_isError(n))
+    n = ZSTD_compress2(cctx, scratch_.data(), scratch_.size(), frame, static_cast<size_t>(frame_bytes_));
+  if (ZSTD_isError(n)) throw Error(std::string("frame store: zstd compression failed: ") + ZSTD_getErrorName(n));
   std::string& out = slots_[slot];
-  compressed_bytes_ -= static_cast<int64_t>(out.size());
-  // The slot's string keeps its allocation between overwrites (same-size frames, similar sizes).
-  out.resize(ZSTD_compressBound(static_cast<size_t>(frame_bytes_)));
-  const size_t n = ZSTD_compressCCtx(static_cast<ZSTD_CCtx*>(cctx_), out.data(), out.size(), frame,
-                                     static_cast<size_t>(frame_bytes_), level_);
-  if (ZSTD_isError(n)) {
-    out.clear();
-    throw Error(std::string("frame store: zstd compression failed: ") + ZSTD_getErrorName(n));
-  }
-  out.resize(n);
-  compressed_bytes_ += static_cast<int64_t>(n);
+  compressed_bytes_ += static_cast<int64_t>(n) - static_cast<int64_t>(out.size());
+  out.assign(scratch_.data(), n);  // keeps its allocation when the new frame is no larger
 }
 
 void CompressedFrames::get(int64_t slot, uint8_t* frame) const {
@@ -44,7 +52,9 @@ void CompressedFrames::get(int64_t slot, uint8_t* frame) const {
     ZSTD_DCtx* dctx = ZSTD_createDCtx();
     ~Context() { ZSTD_freeDCtx(dctx); }
   } context;
-  const size_t n = ZSTD_decompressDCtx(context.dctx, frame, static_cast<size_t>(frame_bytes_), in.data(), in.size());
+  size_t n = ZSTD_DCtx_refPrefix(context.dctx, reference_.data(), reference_.size());
+  if (!ZSTD_isError(n))
+    n = ZSTD_decompressDCtx(context.dctx, frame, static_cast<size_t>(frame_bytes_), in.data(), in.size());
   if (ZSTD_isError(n) || n != static_cast<size_t>(frame_bytes_))
     throw Error("frame store: slot " + std::to_string(slot) + " does not decompress to a frame");
 }

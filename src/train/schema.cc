@@ -42,8 +42,9 @@ ConfigSchema train_config_schema() {
                 "keep each step's frame (uint8, image_size^2 x 3 bytes); false: keep only the "
                 "simulator state and re-render frames for sessions and relabelling")
       .add_bool("compress_frames", false,
-                "with store_frames: keep the frames zstd-compressed (lossless; 20-23 KB instead of "
-                "150 KB at 224 px); a resumed run re-renders them from the simulator states")
+                "with store_frames: keep the frames zstd-compressed against the run's first frame "
+                "(lossless; ~1-8 KB instead of 150 KB at 224 px); a resumed run re-renders them "
+                "from the simulator states")
       .add_double("progress_goal", 0.0,
                   "the env progress value of a finished task; ground-truth progress is rescaled "
                   "to [0, 1] between the episode's start value and this (synthetic teacher, plots)")

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <random>
 #include <thread>
 
@@ -36,12 +37,49 @@ TEST(CompressedFrames, RoundTripIsExactAndSmaller) {
   store.get(3, out.data());
   EXPECT_EQ(out, b);
   EXPECT_LT(store.compressed_bytes(), bytes);  // two frames in less than one raw frame
-  // Overwriting a slot (the ring buffer wrapping) replaces the frame and its byte count.
-  const int64_t before = store.compressed_bytes();
+}
+
+TEST(CompressedFrames, OverwritingASlotReplacesItsFrameAndByteCount) {
+  const int64_t size = 64, bytes = 3 * size * size;
+  CompressedFrames store(4, bytes);
+  auto a = scene(size, 1), b = scene(size, 2);
+  store.put(0, a.data());
+  const int64_t a_bytes = store.compressed_bytes();
+  store.put(3, b.data());
+  const int64_t b_bytes = store.compressed_bytes() - a_bytes;
+  EXPECT_LT(a_bytes, b_bytes);  // the first frame is the reference: it codes to almost nothing
+  // The ring buffer wrapping: slot 0 now holds b; the reference stays a, which slot 3 needs.
   store.put(0, b.data());
+  EXPECT_EQ(store.compressed_bytes(), 2 * b_bytes);
+  std::vector<uint8_t> out(bytes);
   store.get(0, out.data());
   EXPECT_EQ(out, b);
-  EXPECT_NEAR(static_cast<double>(store.compressed_bytes()), static_cast<double>(before), before * 0.5);
+  store.get(3, out.data());
+  EXPECT_EQ(out, b);
+}
+
+// What makes the paper preset's buffer small: a frame is coded against the store's first
+// frame, so a frame that differs from it in one patch costs far less than the same frame
+// in a store that began with another scene.
+TEST(CompressedFrames, FramesAreCodedAgainstTheFirstFrame) {
+  const int64_t size = 64, bytes = 3 * size * size;
+  auto first = scene(size, 1), other = scene(size, 5);
+  auto patched = first;
+  for (int64_t c = 0; c < 3; ++c)
+    for (int64_t y = 20; y < 28; ++y)
+      for (int64_t x = 30; x < 38; ++x) patched[(c * size + y) * size + x] = static_cast<uint8_t>(x * y + c);
+  auto cost_after = [&](const std::vector<uint8_t>& opening) {
+    CompressedFrames store(2, bytes);
+    store.put(0, opening.data());
+    const int64_t before = store.compressed_bytes();
+    store.put(1, patched.data());
+    std::vector<uint8_t> out(bytes);
+    store.get(1, out.data());
+    EXPECT_EQ(out, patched);
+    return store.compressed_bytes() - before;
+  };
+  const int64_t against_first = cost_after(first), against_other = cost_after(other);
+  EXPECT_LT(against_first * 4, against_other) << against_first << " against " << against_other << " bytes";
 }
 
 TEST(CompressedFrames, ReadsFromSeveralThreadsAgree) {
@@ -64,8 +102,9 @@ TEST(CompressedFrames, ReadsFromSeveralThreadsAgree) {
 }
 
 // The memory figure the paper preset relies on: rendered 224 px frames (planar, as stored) along
-// expert episodes compress at least 5x (measured 6.4-7.4x: 20-23 KB; the README's figure).
-TEST(CompressedFrames, RenderedTaskFramesCompressFiveTimes) {
+// expert episodes compress at least 10x against the first (measured 0.9-7.5 KB: 20-160x; the
+// README's figure; 20-23 KB each on its own).
+TEST(CompressedFrames, RenderedTaskFramesCompressTenTimes) {
   const int64_t size = 224, plane = size * size, bytes = 3 * plane;
   for (const char* task : {"sweep-into", "drawer-open", "soccer"}) {
     auto env = env::make_env(Config::resolve(env::env_config_schema(), {}, {std::string("task=") + task}));
@@ -82,8 +121,30 @@ TEST(CompressedFrames, RenderedTaskFramesCompressFiveTimes) {
     const double mean = store.compressed_bytes() / 10.0;
     std::printf("%s: %.1f KB a compressed 224 px frame (raw %lld KB)\n", task, mean / 1024,
                 static_cast<long long>(bytes / 1024));
-    EXPECT_LT(mean, bytes / 5.0) << task;
+    EXPECT_LT(mean, bytes / 10.0) << task;
   }
+}
+
+int64_t resident_bytes() {
+  std::ifstream statm("/proc/self/statm");
+  int64_t size = 0, resident = 0;
+  statm >> size >> resident;
+  return resident * 4096;
+}
+
+// The store's memory is its compressed bytes: a slot must not keep the capacity (about a raw
+// frame) that zstd's output bound needs (it did once: 134 KB a 224 px frame, not 23).
+TEST(CompressedFrames, HoldsAboutItsCompressedBytesInMemory) {
+  const int64_t size = 224, bytes = 3 * size * size, count = 1000;
+  std::vector<std::vector<uint8_t>> frames;
+  for (int seed = 0; seed < 4; ++seed) frames.push_back(scene(size, seed));
+  const int64_t before = resident_bytes();
+  CompressedFrames store(count, bytes);
+  for (int pass = 0; pass < 2; ++pass)  // the second pass overwrites, as the ring buffer does
+    for (int64_t slot = 0; slot < count; ++slot) store.put(slot, frames[(slot + pass) % 4].data());
+  const int64_t held = resident_bytes() - before;
+  EXPECT_LT(held, 2 * store.compressed_bytes() + (4 << 20))
+      << held / count << " bytes resident a frame, " << store.compressed_bytes() / count << " compressed";
 }
 
 TEST(CompressedFrames, EmptyOrOutOfRangeSlotsAreErrors) {

@@ -1,9 +1,13 @@
 #pragma once
 // The rendered frames the reward model needs, one per replay slot, kept zstd-compressed.
 //
-// A 224x224 MetaWorld frame (147 KB raw) compresses losslessly to 20-23 KB at zstd level 1
-// (0.2 ms; decompression ~0.1 ms), so the reference's 200,000-frame buffer takes ~4.5 GB instead
-// of 30 GB, and relabelling reads frames instead of re-rendering them (~6 ms each here).
+// The camera is fixed, so most of every frame repeats the first one (table, walls, the objects
+// at rest): each frame is compressed with the store's first frame as zstd's reference prefix
+// (the raw-content dictionary of `zstd --patch-from`), so only what moved is encoded. A
+// 224x224 MetaWorld frame (147 KB raw) then takes 0.03-8 KB instead of 17-23 KB on its own, and
+// decodes in ~17 us instead of ~130 us (docs/TRAIN.md); lossless either way. The reference's
+// 200,000-frame buffer (30 GB raw) thus fits in well under 2 GB, and relabelling reads frames
+// instead of re-rendering them (~6 ms each here).
 
 #include <cstdint>
 #include <string>
@@ -27,13 +31,14 @@ class CompressedFrames {
   // called inside a parallel region).
   void get_many(const int64_t* slots, int64_t count, uint8_t* out) const;
   bool has(int64_t slot) const;
-  int64_t compressed_bytes() const { return compressed_bytes_; }  // held now, all slots
+  int64_t compressed_bytes() const { return compressed_bytes_; }  // held now, all slots (not the reference)
 
  private:
   void check_slot(int64_t slot) const;
   int64_t frame_bytes_;
-  int level_;
   void* cctx_;  // ZSTD_CCtx, reused across put()
+  std::vector<char> scratch_;       // put()'s output before it is copied to its slot
+  std::vector<uint8_t> reference_;  // the first frame put, raw: every slot is coded against it
   std::vector<std::string> slots_;
   int64_t compressed_bytes_ = 0;
 };
