@@ -7,7 +7,9 @@ drifts; each round's parts are then summed over the paper schedule into hours pe
 step of the SAC phase is its update, a 224 px render, the step's reward, the action and the
 env step (ours also compresses the frame); relabelling and fits are counted per frame and per
 segment at the benchmarks' batch sizes (our relabelling as the loop runs it: BM_Relabel decodes
-the stored frames and rates them). Each side takes its faster thread count per part. The
+the stored frames and rates them, computing only what differs from the episode's first frame,
+with the same rewards; on its expert frames, 9 in 10 of which show the arm; our step rewards are
+counted without that, at BM_Inference's cost). Each side takes its faster thread count per part. The
 reference renders as the scene XML says (shadows, multisampling: BM_Render/full), ours fast.
 
   /usr/bin/python3 bench/reference/compare.py [--rounds 2] [--build build]
@@ -76,7 +78,7 @@ def one_round(build, bf16):
                         "BM_StateEntropyUpdate/omp:2/stored:10000/blas:2|BM_Act/threads:1"),
         ("reward/bench_reward", f"BM_Inference/threads:./batch:256/bf16:{int(bf16)}|BM_FitStep/threads:./bf16:0"),
         ("env/bench_env", "BM_Render/(fast|full)/0/|BM_EnvStep/0/0"),
-        ("train/bench_train", f"BM_CompressFrame|BM_Relabel/threads:./bf16:{int(bf16)}"),
+        ("train/bench_train", f"BM_CompressFrame|BM_Relabel/threads:./bf16:{int(bf16)}/reference:1"),
     ]:
         ours.update(our_benchmarks(os.path.join(build, "bench", binary), pattern))
     render_full, render_fast = pick(ours, r"BM_Render/full/0/./real_time"), pick(ours, r"BM_Render/fast/0/./real_time")

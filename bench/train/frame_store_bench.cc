@@ -13,7 +13,8 @@ using namespace erlvlm;
 
 namespace {
 
-// Ten frames along an expert sweep-into episode, planar uint8 as the loop keeps them.
+// Ten frames along an expert sweep-into episode, planar uint8 as the loop keeps them: its
+// first, then every 15th step's (the arm comes into view and pushes the cube into the hole).
 const std::vector<std::vector<uint8_t>>& frames() {
   static std::vector<std::vector<uint8_t>> all = [] {
     const int64_t plane = 224 * 224;
@@ -21,7 +22,8 @@ const std::vector<std::vector<uint8_t>>& frames() {
     auto obs = env->reset(7);
     std::vector<std::vector<uint8_t>> out;
     for (int f = 0; f < 10; ++f) {
-      for (int k = 0; k < 15; ++k) obs = env->step(env->expert_action(obs)).observation;
+      if (f > 0)
+        for (int k = 0; k < 15; ++k) obs = env->step(env->expert_action(obs)).observation;
       Image img = env->render();
       std::vector<uint8_t> chw(3 * plane);
       for (int64_t p = 0; p < plane; ++p)
@@ -56,7 +58,10 @@ void BM_DecompressFrame(benchmark::State& state) {
 // The paper preset's relabelling of 2,048 stored frames (the 10 above, in turn), per frame:
 // chunks of reward_infer_batch (256) slots decoded on every core, then the 3 members' rewards
 // at 224 px in float (the paper preset's reward_infer_precision=auto on a CPU without
-// AVX512-BF16; bf16:1 where it has it). compare.py divides the time by the 2,048 frames.
+// AVX512-BF16; bf16:1 where it has it). reference:1 as the loop runs it, with the first frame
+// as the reward model's reference frame: 9 in 10 of these frames show the arm, where the
+// early phases' frames mostly show nothing but the scene at rest (the reference itself, rated
+// at no cost). compare.py divides its time by the 2,048 frames.
 void BM_Relabel(benchmark::State& state) {
   const bool bf16 = state.range(1) != 0;
   if (bf16 && !cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
@@ -67,6 +72,7 @@ void BM_Relabel(benchmark::State& state) {
   for (int64_t slot = 0; slot < count; ++slot) store.put(slot, f[slot % 10].data());
   reward::RewardEnsemble ensemble{reward::NetSpec{}};
   ensemble.set_inference_bf16(bf16);
+  if (state.range(2) != 0) ensemble.set_reference_frame(torch::from_blob(const_cast<uint8_t*>(f[0].data()), {3, 224, 224}, torch::kUInt8));
   auto slots = torch::arange(count, torch::kInt64);
   auto relabel_all = [&] {
     for (int64_t start = 0; start < count; start += batch) {
@@ -84,5 +90,5 @@ void BM_Relabel(benchmark::State& state) {
 
 BENCHMARK(BM_CompressFrame)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_DecompressFrame)->Unit(benchmark::kMicrosecond);
-BENCHMARK(BM_Relabel)->ArgNames({"threads", "bf16"})->Args({1, 0})->Args({2, 0})->Args({1, 1})->Args({2, 1})
+BENCHMARK(BM_Relabel)->ArgNames({"threads", "bf16", "reference"})->ArgsProduct({{1, 2}, {0, 1}, {0, 1}})
     ->Unit(benchmark::kMillisecond)->UseRealTime();

@@ -3,6 +3,7 @@
 #include <immintrin.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <string>
 
@@ -52,6 +53,7 @@ struct Geometry {
   int64_t row_units;     // full_units, plus a half pair (a last, single input) for odd bf16 rows
   int64_t blocks;        // blocks of 16 filters in the weight layout
   int64_t out_stride;    // output elements from one pixel to the next (the bank's filters)
+  int64_t out_pitch;     // output elements from one row to the next: ow * out_stride, or more in a box
 };
 
 template <typename T>
@@ -127,15 +129,15 @@ ERLVLM_INFER_TARGET void conv_tail(int64_t count, const T* window, const Geometr
 }
 
 template <typename T, int M, int PS>
-ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, int64_t width, int64_t channels,
-                                   int64_t stride, const Geometry& g, const Unit<T>* units, const float* bias,
-                                   int64_t b0, T* const* out) {
+ERLVLM_INFER_TARGET void conv_rows(const T* images, int64_t n, int64_t height, int64_t width, int64_t stride,
+                                   const Geometry& g, const Unit<T>* units, const float* bias, int64_t b0,
+                                   T* const* out) {
   constexpr int P = pixels_per_pass(M, PS);
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   for (int64_t img = 0; img < n; ++img)
     for (int64_t oy = 0; oy < oh; ++oy) {
-      const T* row = images + ((img * height + oy * stride) * width) * channels;
-      const int64_t out_row = (img * oh + oy) * ow * g.out_stride;
+      const T* row = images + (img * height + oy * stride) * g.row_stride;
+      const int64_t out_row = (img * oh + oy) * g.out_pitch;
       int64_t ox = 0;
       for (; ox + P <= ow; ox += P)
         conv_block<T, M, P, PS>(row + ox * g.pixel_step, g, units, bias, b0, out, out_row + g.out_stride * ox);
@@ -237,8 +239,8 @@ ERLVLM_AVX2_TARGET __attribute__((always_inline)) inline void block_pass(const f
 }
 
 ERLVLM_AVX2_TARGET void conv_pixels(const float* images, int64_t n, int64_t height, int64_t width,
-                                    int64_t channels, int64_t stride, const Geometry& g, const float* units,
-                                    const float* bias, float* const* out) {
+                                    int64_t stride, const Geometry& g, const float* units, const float* bias,
+                                    float* const* out) {
   constexpr int P = kPixelsPerPass;
   const int64_t oh = conv_output_size(height, g.kernel, stride), ow = conv_output_size(width, g.kernel, stride);
   const int64_t count = oh * ow;
@@ -248,19 +250,24 @@ ERLVLM_AVX2_TARGET void conv_pixels(const float* images, int64_t n, int64_t heig
   for (int64_t oy = 0, p = 0; oy < oh; ++oy)
     for (int64_t ox = 0; ox < ow; ++ox, ++p) windows[p] = images + oy * stride * g.row_stride + ox * g.pixel_step;
   // A band of about a row's pixels runs block by block: its inputs stay in the first-level
-  // cache while each block's weights stream past them.
-  const int64_t band = std::max<int64_t>(P, (ow + P - 1) / P * P);
+  // cache while each block's weights stream past them. Where the output rows lie apart (a
+  // box of a larger output, ConvRelu::run_box) a band is one row, as a pass's pixels are
+  // stored one after another.
+  const bool rows_apart = g.out_pitch != ow * g.out_stride;
+  const int64_t band = rows_apart ? ow : std::max<int64_t>(P, (ow + P - 1) / P * P);
   for (int64_t img = 0; img < n; ++img) {
-    const int64_t image = img * height * width * channels;
+    const int64_t image = img * height * g.row_stride;
     for (int64_t p0 = 0; p0 < count; p0 += band) {
       const int64_t p1 = std::min(count, p0 + band);
+      // Where pixel p0's output goes; the band's others follow it.
+      const int64_t at = img * oh * g.out_pitch + (rows_apart ? p0 / ow * g.out_pitch : p0 * g.out_stride);
       for (int64_t b = 0; b < g.blocks; ++b) {
         const float* w = units + b * 16;
         const float* bb = bias + b * 16;
-        float* o = out[b] + img * count * g.out_stride;
+        float* o = out[b] + at - p0 * g.out_stride;  // pixel p's output at o + p * out_stride
         int64_t p = p0;
         for (; p + P <= p1; p += P) block_pass<P>(&windows[p], image, g, w, bb, o + g.out_stride * p);
-        // The image's last pixels, in one pass of exactly that many.
+        // The band's last pixels, in one pass of exactly that many.
         switch (p1 - p) {
           case 5: block_pass<5>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
           case 4: block_pass<4>(&windows[p], image, g, w, bb, o + g.out_stride * p); break;
@@ -337,20 +344,37 @@ int64_t ConvRelu<T>::output_size(int64_t input_size) const { return conv_output_
 
 template <typename T>
 void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width, T* const* out) const {
+  if (banks_ == 0) throw Error("internal: inference convolution not packed");  // before output_size
+  run_strided(images, n, height, width, width * channels_, out, 0, output_size(width) * filters_);
+}
+
+template <typename T>
+void ConvRelu<T>::run_box(const T* image, int64_t height, int64_t width, T* const* out, const Box& box) const {
   if (banks_ == 0) throw Error("internal: inference convolution not packed");
+  const int64_t oh = output_size(height), ow = output_size(width);
+  if (box.y0 < 0 || box.x0 < 0 || box.y1 > oh || box.x1 > ow || box.y0 >= box.y1 || box.x0 >= box.x1)
+    throw Error("internal: convolution box outside the output");
+  // The box's windows as an image of their own, whose rows lie a whole input row apart.
+  const T* corner = image + (box.y0 * stride_ * width + box.x0 * stride_) * channels_;
+  run_strided(corner, 1, (box.y1 - box.y0 - 1) * stride_ + kernel_, (box.x1 - box.x0 - 1) * stride_ + kernel_,
+              width * channels_, out, (box.y0 * ow + box.x0) * filters_, ow * filters_);
+}
+
+template <typename T>
+void ConvRelu<T>::run_strided(const T* images, int64_t n, int64_t height, int64_t width, int64_t row_stride,
+                              T* const* out, int64_t out_offset, int64_t out_pitch) const {
   if (output_size(height) < 1 || output_size(width) < 1) throw Error("internal: image smaller than the kernel");
   const int64_t row_inputs = kernel_ * channels_, blocks = banks_ * filters_ / 16, per_bank = filters_ / 16;
   const int64_t full_units = kBf16 ? row_inputs / 2 : row_inputs;  // without a half pair
-  const Geometry g{width * channels_, stride_ * channels_, kernel_, full_units, units_per_row(row_inputs), blocks,
-                   filters_};
+  const Geometry g{row_stride, stride_ * channels_, kernel_, full_units, units_per_row(row_inputs), blocks,
+                   filters_, out_pitch};
   // Each block's first output element; reused, as this runs for every layer of every image.
   thread_local std::vector<T*> block_out;
   block_out.resize(blocks);
-  for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + 16 * (b % per_bank);
+  for (int64_t b = 0; b < blocks; ++b) block_out[b] = out[b / per_bank] + out_offset + 16 * (b % per_bank);
   if constexpr (!kBf16) {
     if (!float_loops_avx512())
-      return avx2::conv_pixels(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(),
-                               block_out.data());
+      return avx2::conv_pixels(images, n, height, width, stride_, g, units_.data(), bias_.data(), block_out.data());
   }
   // Groups of 3 blocks where their passes of 8 pixels fill the rows and 4 blocks' passes of 6
   // would not: conv4's rows of 8 pixels otherwise end in a pass of 2 that loads 4 weight
@@ -360,7 +384,7 @@ void ConvRelu<T>::run(const T* images, int64_t n, int64_t height, int64_t width,
   for (int64_t b0 = 0; b0 < blocks; b0 += max_group) {
     const int64_t group = std::min(max_group, blocks - b0);
     const auto rows = rows_for<T>(group, g.pixel_step);
-    rows(images, n, height, width, channels_, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
+    rows(images, n, height, width, stride_, g, units_.data(), bias_.data(), b0, block_out.data());
   }
 }
 
@@ -376,13 +400,14 @@ void ImageNets<T>::pack(const std::vector<Member>& members, int64_t image_size) 
   }
   first_.pack(weights, biases, shape[0].filters, shape[0].channels, shape[0].kernel, shape[0].stride);
   int64_t side = first_.output_size(image_size);
+  sides_ = {side};
   rest_.assign(members.size(), {});
   for (size_t m = 0; m < members.size(); ++m)
     for (size_t l = 1; l < shape.size(); ++l) {
       const auto& layer = members[m].convs[l];
       rest_[m].emplace_back();
       rest_[m].back().pack({layer.weight}, {layer.bias}, layer.filters, layer.channels, layer.kernel, layer.stride);
-      if (m == 0) side = rest_[m].back().output_size(side);
+      if (m == 0) side = rest_[m].back().output_size(side), sides_.push_back(side);
     }
   if (side < 1) throw Error("internal: image too small for the inference nets");
   image_size_ = image_size;
@@ -397,6 +422,7 @@ void ImageNets<T>::pack(const std::vector<Member>& members, int64_t image_size) 
         heads_[m][q * channels + c] = kept<T>(members[m].head_weight[c * plane + q]);
     head_bias_[m] = kept<T>(members[m].head_bias);
   }
+  if (has_reference()) compute_reference();
 }
 
 template <typename T>
@@ -405,36 +431,196 @@ void ImageNets<T>::rewards(const T* images, int64_t n, int64_t size, float* out,
   if (size != image_size_)
     throw Error("internal: inference nets packed for " + std::to_string(image_size_) + " px images, given " +
                 std::to_string(size));
+  if (has_reference()) return rewards_against_reference(images, n, out, member_stride);
+  for (int64_t i = 0; i < n; ++i) image_rewards(images + i * size * size * first_.channels(), out + i, member_stride);
+}
+
+template <typename T>
+void ImageNets<T>::image_rewards(const T* image, float* out, int64_t member_stride) const {
   const int64_t members = static_cast<int64_t>(heads_.size());
   // One image's activations, reused from call to call on this thread (fresh pages are dear), on
   // cache lines for the layers' whole-line stores.
   thread_local CacheAlignedVector<T> first, ping, pong;
-  const int64_t side1 = first_.output_size(size);
-  first.resize(static_cast<size_t>(members * side1 * side1 * first_.filters()));
-  std::vector<T*> first_out(members);
-  for (int64_t m = 0; m < members; ++m) first_out[m] = first.data() + m * side1 * side1 * first_.filters();
-  for (int64_t i = 0; i < n; ++i) {
-    first_.run(images + i * size * size * first_.channels(), 1, size, size, first_out.data());
-    for (int64_t m = 0; m < members; ++m) {
-      const T* in = first_out[m];
-      int64_t side = side1;
-      for (const auto& layer : rest_[m]) {
-        auto& next = in == ping.data() ? pong : ping;
-        const int64_t out_side = layer.output_size(side);
-        next.resize(static_cast<size_t>(out_side * out_side * layer.filters()));
-        T* dst = next.data();
-        layer.run(in, 1, side, side, &dst);
-        in = dst, side = out_side;
-      }
-      const auto& w = heads_[m];
-      const int64_t inputs = static_cast<int64_t>(w.size());
-      float sum;
-      if constexpr (std::is_same_v<T, float>)
-        sum = float_loops_avx512() ? head_dot(in, w.data(), inputs) : avx2::head_dot(in, w.data(), inputs);
-      else
-        sum = head_dot(in, w.data(), inputs);
-      out[m * member_stride + i] = std::tanh(sum + head_bias_[m]);
+  thread_local std::vector<T*> first_out;
+  first.resize(static_cast<size_t>(members * sides_[0] * sides_[0] * first_.filters()));
+  first_out.resize(members);
+  for (int64_t m = 0; m < members; ++m) first_out[m] = first.data() + first_offset(m);
+  first_.run(image, 1, image_size_, image_size_, first_out.data());
+  for (int64_t m = 0; m < members; ++m) {
+    const T* in = first_out[m];
+    int64_t side = sides_[0];
+    for (const auto& layer : rest_[m]) {
+      auto& next = in == ping.data() ? pong : ping;
+      const int64_t out_side = layer.output_size(side);
+      next.resize(static_cast<size_t>(out_side * out_side * layer.filters()));
+      T* dst = next.data();
+      layer.run(in, 1, side, side, &dst);
+      in = dst, side = out_side;
     }
+    out[m * member_stride] = member_reward(m, in);
+  }
+}
+
+template <typename T>
+float ImageNets<T>::member_reward(int64_t m, const T* last) const {
+  const auto& w = heads_[m];
+  const int64_t inputs = static_cast<int64_t>(w.size());
+  float sum;
+  if constexpr (std::is_same_v<T, float>)
+    sum = float_loops_avx512() ? head_dot(last, w.data(), inputs) : avx2::head_dot(last, w.data(), inputs);
+  else
+    sum = head_dot(last, w.data(), inputs);
+  return std::tanh(sum + head_bias_[m]);
+}
+
+namespace {
+// The outputs of a layer (kernel, stride, `side` outputs a row) whose windows reach the input
+// pixels of `in`; empty (y0 >= y1 or x0 >= x1) where none does.
+template <typename Box>
+Box outputs_reaching(const Box& in, int64_t kernel, int64_t stride, int64_t side) {
+  auto first = [&](int64_t v) { return v - kernel + 1 <= 0 ? 0 : (v - kernel + 1 + stride - 1) / stride; };
+  auto end = [&](int64_t v) { return std::min(side, (v - 1) / stride + 1); };
+  return {first(in.y0), end(in.y1), first(in.x0), end(in.x1)};
+}
+template <typename Box>
+bool empty(const Box& b) { return b.y0 >= b.y1 || b.x0 >= b.x1; }
+
+// The box of pixels where two images [size, size, channels] differ (compared bit for bit);
+// false where they are the same.
+template <typename T, typename Box>
+bool differing_box(const T* a, const T* b, int64_t size, int64_t channels, Box* box) {
+  const int64_t row = size * channels;
+  const size_t pixel_bytes = static_cast<size_t>(channels) * sizeof(T);
+  auto row_differs = [&](int64_t y) { return std::memcmp(a + y * row, b + y * row, row * sizeof(T)) != 0; };
+  auto pixel_differs = [&](int64_t y, int64_t x) {
+    return std::memcmp(a + y * row + x * channels, b + y * row + x * channels, pixel_bytes) != 0;
+  };
+  int64_t y0 = 0, y1 = size;
+  while (y0 < size && !row_differs(y0)) ++y0;
+  if (y0 == size) return false;
+  while (!row_differs(y1 - 1)) --y1;
+  int64_t x0 = size, x1 = 0;  // each row is searched only outside the columns found so far
+  for (int64_t y = y0; y < y1; ++y) {
+    for (int64_t x = 0; x < x0; ++x)
+      if (pixel_differs(y, x)) x0 = x;
+    for (int64_t x = size - 1; x >= x1; --x)
+      if (pixel_differs(y, x)) x1 = x + 1;
+  }
+  *box = {y0, y1, x0, x1};
+  return true;
+}
+
+// Copies the outputs of `box` from one activation map [side, side, filters] to another.
+template <typename T, typename Box>
+void copy_box(const T* from, T* to, int64_t side, int64_t filters, const Box& box) {
+  for (int64_t y = box.y0; y < box.y1; ++y) {
+    const int64_t at = (y * side + box.x0) * filters;
+    std::memcpy(to + at, from + at, static_cast<size_t>((box.x1 - box.x0) * filters) * sizeof(T));
+  }
+}
+
+std::atomic<uint64_t> next_reference_id{1};
+}  // namespace
+
+template <typename T>
+int64_t ImageNets<T>::first_offset(int64_t m) const {
+  return m * sides_[0] * sides_[0] * first_.filters();
+}
+
+template <typename T>
+void ImageNets<T>::forward_in_place(const T* image, const Box& changed, Activations& acts, float* out,
+                                    int64_t member_stride, std::vector<Box>* computed) const {
+  const int64_t members = static_cast<int64_t>(heads_.size());
+  const Box box1 = outputs_reaching(changed, first_.kernel(), first_.stride(), sides_[0]);
+  if (!empty(box1)) {
+    thread_local std::vector<T*> first_out;
+    first_out.resize(members);
+    for (int64_t m = 0; m < members; ++m) first_out[m] = acts.first.data() + first_offset(m);
+    first_.run_box(image, image_size_, image_size_, first_out.data(), box1);
+  }
+  if (computed) computed->push_back(box1);
+  for (int64_t m = 0; m < members; ++m) {
+    const T* in = acts.first.data() + first_offset(m);
+    Box box = box1;
+    for (size_t l = 0; l < rest_[m].size(); ++l) {
+      const auto& layer = rest_[m][l];
+      T* dst = acts.rest[m][l].data();
+      // Once no output changes, no later layer's does either.
+      if (!empty(box)) box = outputs_reaching(box, layer.kernel(), layer.stride(), sides_[l + 1]);
+      if (!empty(box)) layer.run_box(in, sides_[l], sides_[l], &dst, box);
+      if (computed) computed->push_back(box);
+      in = dst;
+    }
+    out[m * member_stride] = member_reward(m, in);
+  }
+}
+
+template <typename T>
+void ImageNets<T>::set_reference(const T* image) {
+  if (!image) {
+    reference_image_.clear();
+    reference_ = {};
+    return;
+  }
+  if (heads_.empty()) throw Error("internal: inference nets not packed");
+  reference_image_.assign(image, image + image_size_ * image_size_ * first_.channels());
+  compute_reference();
+}
+
+template <typename T>
+void ImageNets<T>::compute_reference() {
+  const int64_t members = static_cast<int64_t>(heads_.size());
+  reference_.first.assign(static_cast<size_t>(members * sides_[0] * sides_[0] * first_.filters()), T{});
+  reference_.rest.assign(members, {});
+  for (int64_t m = 0; m < members; ++m)
+    for (size_t l = 0; l < rest_[m].size(); ++l)
+      reference_.rest[m].emplace_back(static_cast<size_t>(sides_[l + 1] * sides_[l + 1] * rest_[m][l].filters()));
+  reference_rewards_.assign(members, 0.0f);
+  const Box whole{0, image_size_, 0, image_size_};
+  forward_in_place(reference_image_.data(), whole, reference_, reference_rewards_.data(), 1, nullptr);
+  reference_id_ = next_reference_id++;
+}
+
+template <typename T>
+void ImageNets<T>::rewards_against_reference(const T* images, int64_t n, float* out, int64_t member_stride) const {
+  const int64_t members = static_cast<int64_t>(heads_.size());
+  // This thread's copy of the reference's activations: each image's boxes are computed into
+  // it, then copied back from the reference.
+  thread_local struct {
+    uint64_t id = 0;
+    Activations acts;
+    std::vector<Box> computed;
+  } work;
+  if (work.id != reference_id_) work.acts = reference_, work.id = reference_id_;
+  const int64_t image_elements = image_size_ * image_size_ * first_.channels();
+  for (int64_t i = 0; i < n; ++i) {
+    const T* image = images + i * image_elements;
+    Box changed;
+    if (!differing_box(image, reference_image_.data(), image_size_, first_.channels(), &changed)) {
+      for (int64_t m = 0; m < members; ++m) out[m * member_stride + i] = reference_rewards_[m];
+      continue;
+    }
+    // Changes that reach every conv1 output leave nothing to reuse: the plain path, without
+    // copying the reference's activations back.
+    const Box box1 = outputs_reaching(changed, first_.kernel(), first_.stride(), sides_[0]);
+    if (box1.y0 == 0 && box1.x0 == 0 && box1.y1 == sides_[0] && box1.x1 == sides_[0]) {
+      image_rewards(image, out + i, member_stride);
+      continue;
+    }
+    work.computed.clear();
+    forward_in_place(image, changed, work.acts, out + i, member_stride, &work.computed);
+    size_t k = 1;  // computed[0] is box1
+    if (!empty(box1))
+      for (int64_t m = 0; m < members; ++m)
+        copy_box(reference_.first.data() + first_offset(m), work.acts.first.data() + first_offset(m), sides_[0],
+                 first_.filters(), box1);
+    for (int64_t m = 0; m < members; ++m)
+      for (size_t l = 0; l < rest_[m].size(); ++l) {
+        const Box& box = work.computed[k++];
+        if (!empty(box))
+          copy_box(reference_.rest[m][l].data(), work.acts.rest[m][l].data(), sides_[l + 1], rest_[m][l].filters(),
+                   box);
+      }
   }
 }
 

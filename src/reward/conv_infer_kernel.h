@@ -8,7 +8,10 @@
 // broadcasts each input (a pair of them in bf16) once against up to 64 filters, accumulates in
 // float, and fuses the bias and the ReLU into the store. On AVX2 (16 registers of 8 lanes) a
 // pass takes one block of 16 filters over 6 pixels that may span rows: 78-85 GFLOP/s a core on
-// a Zen 2 VM in every layer, against oneDNN's ~52 over the whole net. A torch-free translation
+// a Zen 2 VM in every layer, against oneDNN's ~52 over the whole net. Given a reference image
+// (a run's first frame), ImageNets computes only the boxes of each layer that an image's
+// differences from it reach (ConvRelu::run_box): relabelling 1.9-2.6x faster on expert
+// episodes' frames, the same rewards bit for bit. A torch-free translation
 // unit: the vector code is compiled per function (target attributes) and reached only where the
 // CPU has what the precision needs (inference_kernels_available).
 #include <cstdint>
@@ -52,13 +55,26 @@ class ConvRelu {
   int64_t banks() const { return banks_; }
   int64_t filters() const { return filters_; }
   int64_t channels() const { return channels_; }
+  int64_t kernel() const { return kernel_; }
+  int64_t stride() const { return stride_; }
   int64_t output_size(int64_t input_size) const;
 
   // `images`: n images [height, width, channels], contiguous; out[b]: bank b's n x [oh, ow,
   // filters]. Runs on the calling thread.
   void run(const T* images, int64_t n, int64_t height, int64_t width, T* const* out) const;
+  // Output pixels [y0, y1) x [x0, x1) of one image, into out[b] laid out as the whole output
+  // [oh, ow, filters]; the others are left as they are. Each pixel is the same sum, in the
+  // same order, as run() makes it.
+  struct Box {
+    int64_t y0, y1, x0, x1;
+  };
+  void run_box(const T* image, int64_t height, int64_t width, T* const* out, const Box& box) const;
 
  private:
+  // run()'s loops over images whose rows lie `row_stride` elements apart, output rows
+  // `out_pitch` apart from element `out_offset` of each bank on.
+  void run_strided(const T* images, int64_t n, int64_t height, int64_t width, int64_t row_stride, T* const* out,
+                   int64_t out_offset, int64_t out_pitch) const;
   int64_t filters_ = 0, channels_ = 0, kernel_ = 0, stride_ = 0, banks_ = 0;
   // [kernel row][unit][block of 16 filters][filter]. In float a unit is one input of the row
   // (kx-major, channels inner, as the images lie); in bf16 it is a pair of consecutive inputs,
@@ -94,12 +110,45 @@ class ImageNets {
   // image i into out[m * member_stride + i]. Runs on the calling thread.
   void rewards(const T* images, int64_t n, int64_t size, float* out, int64_t member_stride) const;
 
+  // The image most inputs resemble, [size, size, 3] (a run's first frame: its camera is fixed,
+  // and most of every later frame repeats it); null forgets it. rewards() then finds the box of
+  // pixels where each image differs from it, computes in each layer only the outputs whose
+  // windows reach what changed, and takes the others from the reference's activations, kept
+  // here (pack() computes them again). The rewards are bit for bit those without a
+  // reference: every output is the same sum in the same order (ConvRelu::run_box).
+  void set_reference(const T* image);
+  bool has_reference() const { return !reference_image_.empty(); }
+
  private:
+  using Box = typename ConvRelu<T>::Box;
+  // One image's activations: conv1 of every member, then [member][layer] for the others.
+  struct Activations {
+    CacheAlignedVector<T> first;
+    std::vector<std::vector<CacheAlignedVector<T>>> rest;
+  };
+  // The image's rewards, given `acts` holding the activations of an image that differs from
+  // it only within `changed` (input pixels): each layer's outputs that the change reaches are
+  // computed into `acts` and their boxes appended to `computed` (conv1's, then each member's
+  // layers in order). A full box computes everything.
+  void forward_in_place(const T* image, const Box& changed, Activations& acts, float* out, int64_t member_stride,
+                        std::vector<Box>* computed) const;
+  void rewards_against_reference(const T* images, int64_t n, float* out, int64_t member_stride) const;
+  // One image's rewards without a reference: out[m * member_stride] for member m.
+  void image_rewards(const T* image, float* out, int64_t member_stride) const;
+  void compute_reference();
+  int64_t first_offset(int64_t m) const;  // member m's conv1 outputs in Activations::first
+  float member_reward(int64_t m, const T* last) const;  // the head and tanh on the last activations
+
   ConvRelu<T> first_;                           // conv1 of all members (one bank each)
   std::vector<std::vector<ConvRelu<T>>> rest_;  // [member][layer]
   std::vector<CacheAlignedVector<float>> heads_;      // [member]: channels-last order, bf16-rounded in bf16
   std::vector<float> head_bias_;
   int64_t image_size_ = 0;
+  std::vector<int64_t> sides_;  // each layer's output side: conv1, then the others
+  std::vector<T> reference_image_;
+  Activations reference_;
+  std::vector<float> reference_rewards_;  // [member]
+  uint64_t reference_id_ = 0;             // new for every reference computed: threads' copies follow it
 };
 using ImageNetsBf16 = ImageNets<uint16_t>;
 using ImageNetsF32 = ImageNets<float>;

@@ -250,8 +250,17 @@ void RewardEnsemble::set_inference_bf16(bool on) {
   if (on && !cpu_has_native_bf16())
     throw Error("reward_infer_precision=bf16 needs a CPU with AVX512-BF16 (its kernels use it): use fp32 or auto on this "
                 "one (a run made with bf16 resumes with reward_infer_precision=fp32)");
-  if (on != bf16_) packed_from_.clear(), bf16_nets_.reset(), f32_nets_.reset();
+  if (on != bf16_) packed_from_.clear(), bf16_nets_.reset(), f32_nets_.reset(), reference_given_ = false;
   bf16_ = on;
+}
+
+void RewardEnsemble::set_reference_frame(const torch::Tensor& frame) {
+  if (frame.defined() && (frame.scalar_type() != torch::kUInt8 || frame.dim() != 3 || frame.size(0) != 3 ||
+                          frame.size(1) != spec_.image_size || frame.size(2) != spec_.image_size))
+    throw Error("internal: a reference frame must be uint8 [3, " + std::to_string(spec_.image_size) + ", " +
+                std::to_string(spec_.image_size) + "]");
+  reference_frame_ = frame.defined() ? frame.clone() : torch::Tensor();
+  reference_given_ = false;
 }
 
 bool RewardEnsemble::own_inference() const {
@@ -297,16 +306,27 @@ void RewardEnsemble::pack_inference_nets() {
     const std::pair<const void*, int64_t> from{float_params_[i].data_ptr(), float_params_[i]._version()};
     if (packed_from_[i] != from) changed = true, packed_from_[i] = from;
   }
-  if (!changed) return;
-  torch::NoGradGuard no_grad;
-  std::vector<torch::Tensor> kept;
-  if (bf16_) {
-    if (!bf16_nets_) bf16_nets_ = std::make_shared<kernels::ImageNets<uint16_t>>();
-    bf16_nets_->pack(inference_members<uint16_t>(modules_, kept), spec_.image_size);
-  } else {
-    if (!f32_nets_) f32_nets_ = std::make_shared<kernels::ImageNets<float>>();
-    f32_nets_->pack(inference_members<float>(modules_, kept), spec_.image_size);
+  if (changed) {
+    torch::NoGradGuard no_grad;
+    std::vector<torch::Tensor> kept;
+    if (bf16_) {
+      if (!bf16_nets_) bf16_nets_ = std::make_shared<kernels::ImageNets<uint16_t>>();
+      bf16_nets_->pack(inference_members<uint16_t>(modules_, kept), spec_.image_size);
+    } else {
+      if (!f32_nets_) f32_nets_ = std::make_shared<kernels::ImageNets<float>>();
+      f32_nets_->pack(inference_members<float>(modules_, kept), spec_.image_size);
+    }
   }
+  if (reference_given_) return;
+  reference_given_ = true;
+  // Converted as every input is (image_input), so that equal frames give equal inputs.
+  torch::Tensor input;
+  if (reference_frame_.defined())
+    image_input(reference_frame_.unsqueeze(0), nullptr, 0, 1, input, true, bf16_ ? torch::kBFloat16 : torch::kFloat32);
+  if (bf16_)
+    bf16_nets_->set_reference(input.defined() ? reinterpret_cast<const uint16_t*>(input.data_ptr<at::BFloat16>()) : nullptr);
+  else
+    f32_nets_->set_reference(input.defined() ? input.data_ptr<float>() : nullptr);
 }
 
 void RewardEnsemble::own_image_rewards(const torch::Tensor& images, torch::Tensor& out, int64_t column) {

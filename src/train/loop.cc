@@ -227,6 +227,10 @@ class Loop {
   bool preferences() const { return method_ == "rl-vlm-f"; }
   void frame_of(int64_t slot, uint8_t* chw);
   void render_slot(int64_t slot, uint8_t* chw);  // from the stored simulator state
+  // Keeps a step's frame (raw or compressed, as configured); the first one this process keeps
+  // is also the reward model's reference frame (RewardEnsemble::set_reference_frame).
+  void keep_frame(int64_t slot, const uint8_t* chw);
+  bool reference_frame_set_ = false;
   Image image_of(int64_t slot);
   float reward_of_frame(const uint8_t* chw);
   // Slot in pending_frames_ for the next step's frame; reward_pending_steps() computes the
@@ -390,6 +394,19 @@ void Loop::frame_of(int64_t slot, uint8_t* chw) {
     return;
   }
   render_slot(slot, chw);
+}
+
+void Loop::keep_frame(int64_t slot, const uint8_t* chw) {
+  const int64_t n = 3 * image_size_ * image_size_;
+  if (store_.frames.defined()) std::memcpy(store_.frames.data_ptr<uint8_t>() + slot * n, chw, n);
+  if (packed_frames_) packed_frames_->put(slot, chw);
+  if (!reference_frame_set_ && ensemble_) {
+    // The camera is fixed: most of every later frame repeats this one, and the reward CNN
+    // computes only what differs from it (the same rewards, bit for bit).
+    ensemble_->set_reference_frame(
+        torch::from_blob(const_cast<uint8_t*>(chw), {3, image_size_, image_size_}, torch::kUInt8));
+    reference_frame_set_ = true;
+  }
 }
 
 void Loop::render_slot(int64_t slot, uint8_t* chw) {
@@ -854,7 +871,7 @@ void Loop::load_checkpoint(const fs::path& dir) {
     std::vector<uint8_t> chw(3 * image_size_ * image_size_);
     for (int64_t slot = 0; slot < buffer_->size(); ++slot) {
       render_slot(slot, chw.data());
-      packed_frames_->put(slot, chw.data());
+      keep_frame(slot, chw.data());
     }
   }
   rated_labels_ = j["labels"].get<std::vector<int64_t>>();
@@ -950,7 +967,7 @@ void Loop::start_fresh_run_dir() {
            {"bytes_per_step",
             {{"replay", buffer_->bytes() / capacity_},
              {"frame", frame_bytes},
-             {"frame_kept_as", !store_frames_ ? "re-rendered from sim_state" : packed_frames_ ? "zstd (20-23 KB at 224 px)" : "raw"},
+             {"frame_kept_as", !store_frames_ ? "re-rendered from sim_state" : packed_frames_ ? "zstd against the first frame" : "raw"},
              {"sim_state", state_dim_ * 8},
              {"step_info", 8 + 8 + 8 + 1 + 8}}}};
   write_file_atomic((dir_ / "run.json").string(), run.dump(2) + "\n");
@@ -1074,8 +1091,7 @@ TrainResult Loop::run() {
     if (learned()) {
       uint8_t* frame = next_pending_frame();
       image_to_chw(env_->render(), image_size_, frame);
-      if (store_.frames.defined()) std::memcpy(store_.frames.data_ptr<uint8_t>() + slot * frame_bytes, frame, frame_bytes);
-      if (packed_frames_) packed_frames_->put(slot, frame);
+      keep_frame(slot, frame);
       auto s = env_->state();
       std::copy(s.begin(), s.end(), store_.states.data_ptr<double>() + slot * state_dim_);
     }

@@ -2,6 +2,8 @@
 #include "float_isa.h"
 
 #include <gtest/gtest.h>
+#include <random>
+#include <thread>
 #include <sys/mman.h>
 #include <unistd.h>
 #include <torch/torch.h>
@@ -137,6 +139,205 @@ TEST(ConvF32, Avx2LoopsMatchTorchOnTheNetsShapesAndOthers) {
   if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
   Avx2FloatLoopsScope avx2;
   expect_every_shape_matches_torch<float>();
+}
+
+// run_box against run: the box's outputs bit for bit, every other output untouched. Boxes of
+// one pixel at either corner, whole rows, part rows, a column, the whole output; on the nets'
+// layers (conv1 of three members, conv2-conv4 at their 224 px sizes).
+template <typename T>
+void expect_boxes_are_runs_outputs() {
+  struct Layer { int64_t channels, kernel, stride, side, banks, filters; };
+  for (const Layer l : {Layer{3, 5, 3, 56, 3, 16}, Layer{16, 3, 2, 74, 1, 32}, Layer{32, 3, 2, 36, 1, 64},
+                        Layer{64, 3, 2, 17, 1, 128}}) {
+    torch::manual_seed(l.channels);
+    std::vector<torch::Tensor> weights, biases;
+    std::vector<const float*> weight_ptrs, bias_ptrs;
+    for (int64_t m = 0; m < l.banks; ++m) {
+      weights.push_back(torch::randn({l.filters, l.channels, l.kernel, l.kernel}) * 0.3);
+      biases.push_back(torch::randn({l.filters}) * 0.1);
+      weight_ptrs.push_back(weights.back().data_ptr<float>());
+      bias_ptrs.push_back(biases.back().data_ptr<float>());
+    }
+    ConvRelu<T> conv;
+    conv.pack(weight_ptrs, bias_ptrs, l.filters, l.channels, l.kernel, l.stride);
+    const int64_t o = conv.output_size(l.side), bank_size = o * o * l.filters;
+    auto x = torch::rand({l.side, l.side, l.channels}).to(ConvRelu<T>::kBf16 ? torch::kBFloat16 : torch::kFloat32);
+    GuardedImages<T> input(x.numel());
+    std::memcpy(input.data(), x.data_ptr(), x.numel() * sizeof(T));
+    std::vector<T> whole(l.banks * bank_size);
+    std::vector<T*> whole_out;
+    for (int64_t b = 0; b < l.banks; ++b) whole_out.push_back(whole.data() + b * bank_size);
+    conv.run(input.data(), 1, l.side, l.side, whole_out.data());
+    using Box = typename ConvRelu<T>::Box;
+    for (const Box box : {Box{0, 1, 0, 1}, Box{o - 1, o, o - 1, o}, Box{2, 5, 0, o}, Box{1, o - 1, 3, o - 2},
+                          Box{0, o, 4, 5}, Box{0, o, 0, o}}) {
+      SCOPED_TRACE("layer of " + std::to_string(l.channels) + " channels, box rows " + std::to_string(box.y0) + ".." +
+                   std::to_string(box.y1) + " columns " + std::to_string(box.x0) + ".." + std::to_string(box.x1));
+      const T unset = whole[0] == T{} ? T{1} : T{};  // a value the first output is not
+      std::vector<T> part(whole.size(), unset);
+      std::vector<T*> part_out;
+      for (int64_t b = 0; b < l.banks; ++b) part_out.push_back(part.data() + b * bank_size);
+      conv.run_box(input.data(), l.side, l.side, part_out.data(), box);
+      int64_t wrong = 0, touched = 0;
+      for (int64_t b = 0; b < l.banks; ++b)
+        for (int64_t y = 0; y < o; ++y)
+          for (int64_t xo = 0; xo < o; ++xo)
+            for (int64_t f = 0; f < l.filters; ++f) {
+              const int64_t at = b * bank_size + (y * o + xo) * l.filters + f;
+              const bool inside = y >= box.y0 && y < box.y1 && xo >= box.x0 && xo < box.x1;
+              if (inside) wrong += std::memcmp(&part[at], &whole[at], sizeof(T)) != 0;
+              else touched += std::memcmp(&part[at], &unset, sizeof(T)) != 0;
+            }
+      EXPECT_EQ(wrong, 0);
+      EXPECT_EQ(touched, 0);
+    }
+    EXPECT_ANY_THROW(conv.run_box(input.data(), l.side, l.side, whole_out.data(), Box{0, o + 1, 0, 1}));
+  }
+}
+
+TEST(ConvF32, BoxesAreRunsOutputsBitForBit) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  expect_boxes_are_runs_outputs<float>();
+}
+
+TEST(ConvF32, Avx2LoopsBoxesAreRunsOutputsBitForBit) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
+  Avx2FloatLoopsScope avx2;
+  expect_boxes_are_runs_outputs<float>();
+}
+
+TEST(ConvBf16, BoxesAreRunsOutputsBitForBit) {
+  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  expect_boxes_are_runs_outputs<uint16_t>();
+}
+
+// Random nets of the reward CNN's shapes (3 members) for `size` px images.
+template <typename T>
+struct RandomNets {
+  std::vector<torch::Tensor> kept;
+  std::vector<typename ImageNets<T>::Member> members;
+  RandomNets(int64_t size, uint64_t seed) {
+    torch::manual_seed(seed);
+    struct Conv { int64_t channels, filters, kernel, stride; };
+    int64_t side = size;
+    for (int m = 0; m < 3; ++m) {
+      typename ImageNets<T>::Member member;
+      side = size;
+      for (const Conv c : {Conv{3, 16, 5, 3}, Conv{16, 32, 3, 2}, Conv{32, 64, 3, 2}, Conv{64, 128, 3, 2}}) {
+        const double scale = 1.5 / std::sqrt(static_cast<double>(c.channels * c.kernel * c.kernel));
+        kept.push_back(torch::randn({c.filters, c.channels, c.kernel, c.kernel}) * scale);
+        kept.push_back(torch::randn({c.filters}) * 0.1);
+        member.convs.push_back({kept[kept.size() - 2].data_ptr<float>(), kept.back().data_ptr<float>(), c.filters,
+                                c.channels, c.kernel, c.stride});
+        side = (side - c.kernel) / c.stride + 1;
+      }
+      kept.push_back(torch::randn({128 * side * side}) * (0.03 / side));  // rewards well inside tanh
+      member.head_weight = kept.back().data_ptr<float>();
+      member.head_bias = 0.05f * static_cast<float>(m);
+      members.push_back(member);
+    }
+  }
+};
+
+// A reference image changes no reward by a single bit: images equal to it, differing in one
+// pixel at either corner, in a patch, in a band of rows, everywhere, or only in pixels no
+// window of conv1 reads (96 px: conv1's windows end at row and column 94), each alone and in
+// one batch (each image's changes are undone before the next), from two threads at once, and
+// after the weights change.
+template <typename T>
+void expect_reference_changes_no_reward(int64_t size) {
+  SCOPED_TRACE(std::to_string(size) + " px");
+  const int64_t pixels = size * size * 3;
+  std::mt19937 rng(size);
+  auto value = [&](uint8_t v) {
+    const float f = static_cast<float>(v) / 255.0f;
+    if constexpr (ConvRelu<T>::kBf16) return bf16_bits(f);
+    else return f;
+  };
+  std::vector<T> reference(pixels);
+  for (auto& v : reference) v = value(static_cast<uint8_t>(rng()));
+  auto changed = [&](int64_t y0, int64_t y1, int64_t x0, int64_t x1) {
+    auto image = reference;
+    for (int64_t y = y0; y < y1; ++y)
+      for (int64_t x = x0; x < x1; ++x)
+        for (int64_t c = 0; c < 3; ++c) image[(y * size + x) * 3 + c] = value(static_cast<uint8_t>(rng()));
+    return image;
+  };
+  std::vector<std::vector<T>> images = {reference,
+                                        changed(0, 1, 0, 1),
+                                        changed(size - 1, size, size - 1, size),
+                                        reference,
+                                        changed(size / 3, size / 2, size / 4, size / 2 + 7),
+                                        changed(size / 2, size / 2 + 9, 0, size),
+                                        changed(0, size, 0, size),
+                                        changed(size - 1, size, 0, size),
+                                        reference};
+  const int64_t n = static_cast<int64_t>(images.size());
+  std::vector<T> batch;
+  for (const auto& image : images) batch.insert(batch.end(), image.begin(), image.end());
+
+  RandomNets<T> weights(size, 3);
+  ImageNets<T> plain, referenced;
+  plain.pack(weights.members, size);
+  referenced.pack(weights.members, size);
+  referenced.set_reference(reference.data());
+  ASSERT_TRUE(referenced.has_reference());
+  auto rewards = [&](const ImageNets<T>& nets) {
+    std::vector<float> out(3 * n);
+    nets.rewards(batch.data(), n, size, out.data(), n);
+    return out;
+  };
+  auto expect_same = [&](const std::vector<float>& a, const std::vector<float>& b) {
+    ASSERT_EQ(a.size(), b.size());
+    for (size_t i = 0; i < a.size(); ++i)
+      EXPECT_EQ(std::memcmp(&a[i], &b[i], sizeof(float)), 0) << "member " << i / n << " image " << i % n << ": "
+                                                             << a[i] << " against " << b[i];
+  };
+  const auto expected = rewards(plain);
+  expect_same(rewards(referenced), expected);
+  for (int64_t i = 0; i < n; ++i) {  // one image a call
+    float one[3], want[3];
+    referenced.rewards(images[i].data(), 1, size, one, 1);
+    plain.rewards(images[i].data(), 1, size, want, 1);
+    for (int m = 0; m < 3; ++m) EXPECT_EQ(std::memcmp(&one[m], &want[m], sizeof(float)), 0) << "image " << i;
+  }
+  EXPECT_NE(expected[1], expected[0]);  // a corner pixel that conv1 reads changes the reward
+  EXPECT_EQ(expected[7], expected[0]);  // the last row, which it does not, leaves it
+
+  std::vector<float> first_thread, second_thread;
+  std::thread a([&] { first_thread = rewards(referenced); }), b([&] { second_thread = rewards(referenced); });
+  a.join(), b.join();
+  expect_same(first_thread, expected);
+  expect_same(second_thread, expected);
+
+  RandomNets<T> other(size, 4);  // new weights: the reference's activations are computed again
+  plain.pack(other.members, size);
+  referenced.pack(other.members, size);
+  const auto after = rewards(plain);
+  EXPECT_NE(after[4], expected[4]);
+  expect_same(rewards(referenced), after);
+  referenced.set_reference(nullptr);
+  EXPECT_FALSE(referenced.has_reference());
+  expect_same(rewards(referenced), after);
+}
+
+TEST(ImageNetsF32, AReferenceImageChangesNoRewardByABit) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  expect_reference_changes_no_reward<float>(96);
+  expect_reference_changes_no_reward<float>(224);
+}
+
+TEST(ImageNetsF32, Avx2LoopsWithAReferenceImageChangeNoRewardByABit) {
+  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
+  Avx2FloatLoopsScope avx2;
+  expect_reference_changes_no_reward<float>(96);
+  expect_reference_changes_no_reward<float>(224);
+}
+
+TEST(ImageNetsBf16, AReferenceImageChangesNoRewardByABit) {
+  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  expect_reference_changes_no_reward<uint16_t>(96);
+  expect_reference_changes_no_reward<uint16_t>(224);
 }
 
 TEST(ConvBf16, RefusesToRunUnpackedOrBadShapes) {

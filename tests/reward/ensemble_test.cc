@@ -127,6 +127,49 @@ void expect_float_inference_is_the_nets_forward() {
 
 TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) { expect_float_inference_is_the_nets_forward(); }
 
+// A reference frame (the loop gives the run's first) changes no reward by a bit, at batch 1 and
+// in batches over one core or two, as the weights change, in either precision, and once
+// forgotten; frames that differ from it in a patch or not at all, and wholly other ones.
+TEST(RewardEnsemble, AReferenceFrameChangesNoReward) {
+  if (!kernels::inference_kernels_available(false)) GTEST_SKIP() << "no hand-written inference on this CPU";
+  auto ens = spread_ensemble(96);
+  auto others = random_images(8, 96, 7);
+  auto reference = others[0].clone();
+  auto frames = reference.unsqueeze(0).repeat({24, 1, 1, 1});
+  for (int64_t i = 0; i < 24; i += 3) {  // every third frame as the reference, the others patched
+    const int64_t y = (i * 5) % 80, x = (i * 11) % 80;
+    frames[i + 1].slice(1, y, y + 6).slice(2, x, x + 9).copy_(others[i / 3].slice(1, y, y + 6).slice(2, x, x + 9));
+    frames[i + 2].copy_(others[i / 3]);
+  }
+  RewardEnsemble plain = spread_ensemble(96);
+  auto expect_same = [&](const std::string& what) {
+    for (int threads : {1, 2}) {
+      set_compute_threads(threads);
+      auto want = plain.all_member_rewards(frames, 16), got = ens.all_member_rewards(frames, 16);
+      EXPECT_TRUE(torch::equal(got, want)) << what << ", " << threads << " threads: "
+                                           << (got - want).abs().max().item<double>();
+      EXPECT_TRUE(torch::equal(ens.all_member_rewards(frames.slice(0, 1, 2), 1),
+                               plain.all_member_rewards(frames.slice(0, 1, 2), 1)))
+          << what << ", batch 1";
+    }
+  };
+  ens.set_reference_frame(reference);
+  expect_same("reference set");
+  change_weights(ens, "conv1");
+  change_weights(plain, "conv1");
+  expect_same("after a change of conv1");
+  if (cpu_has_native_bf16()) {
+    ens.set_inference_bf16(true);
+    plain.set_inference_bf16(true);
+    expect_same("bf16");
+    ens.set_inference_bf16(false);
+    plain.set_inference_bf16(false);
+  }
+  ens.set_reference_frame(torch::Tensor());
+  expect_same("reference forgotten");
+  expect_error([&] { ens.set_reference_frame(others.slice(0, 0, 2)); }, {"reference frame must be uint8 [3, 96, 96]"});
+}
+
 // The AVX2 loops and head on any CPU with AVX2.
 TEST(RewardEnsemble, FloatInferenceWithTheAvx2LoopsIsTheNetsForward) {
   if (!kernels::inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";

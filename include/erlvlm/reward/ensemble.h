@@ -65,6 +65,12 @@ class RewardEnsemble {
   void set_inference_bf16(bool on);
   bool inference_bf16() const { return bf16_; }
 
+  // The frame that most frames resemble, uint8 [3, S, S] (a run's first: the camera is fixed);
+  // undefined forgets it. The hand-written inference then computes, layer by layer, only the
+  // outputs that a frame's differences from it reach (kernels::ImageNets::set_reference): the
+  // same rewards bit for bit, in a fraction of the time where little moved.
+  void set_reference_frame(const torch::Tensor& frame);
+
   void train_mode(bool on);
 
   // A model directory: model.yaml (the spec, enough to rebuild) + member_<i>.pt.
@@ -84,9 +90,12 @@ class RewardEnsemble {
   std::vector<std::pair<const void*, int64_t>> packed_from_;
   std::shared_ptr<kernels::ImageNets<uint16_t>> bf16_nets_;
   std::shared_ptr<kernels::ImageNets<float>> f32_nets_;
+  torch::Tensor reference_frame_;  // set_reference_frame's, uint8 [3, S, S]
+  bool reference_given_ = true;    // whether the nets of the precision set have reference_frame_
   // Whether the image CNN's inference runs by hand on this CPU (in the precision set).
   bool own_inference() const;
-  // Packs the nets of the precision set where a parameter changed since they were packed.
+  // Packs the nets of the precision set where a parameter changed since they were packed,
+  // and gives them the reference frame where they lack it.
   void pack_inference_nets();
   // Every member's rewards of images [n,3,S,S] (channels-last, float or bf16 as set) into
   // columns [column, column + n) of out [E, N], on the calling thread.
