@@ -1,5 +1,6 @@
 #include "erlvlm/rl/state_entropy.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include "erlvlm/rl/dense.h"
@@ -9,18 +10,30 @@ namespace erlvlm::rl {
 torch::Tensor knn_distance(const torch::Tensor& queries, const torch::Tensor& reference, int64_t k,
                            int64_t chunk) {
   torch::NoGradGuard no_grad;
-  const int64_t n = reference.size(0);
+  const int64_t n = reference.size(0), b = queries.size(0);
   const int64_t keep = std::min<int64_t>(k + 1, n);
+  // One buffer reused from call to call: [B, the k+1 smallest so far | a chunk's distances].
+  // Tensors sized by the stored states, which grow every step, had left libtorch's block
+  // cache (reward/cpu_memory.h) full of freed blocks that no later, larger call fits: ~4 GB
+  // of the PEBBLE phase's resident memory.
+  thread_local torch::Tensor buffer;
+  if (!buffer.defined() || buffer.size(0) < b || buffer.size(1) < k + 1 + chunk)
+    buffer = torch::empty({std::max<int64_t>(b, buffer.defined() ? buffer.size(0) : 0), k + 1 + chunk});
+  auto rows = buffer.narrow(0, 0, b);
   auto q2 = queries.pow(2).sum(1, true);  // [B,1]
-  torch::Tensor best;                      // [B, keep] smallest squared distances so far
+  int64_t best = 0;                        // columns of rows holding the smallest squared distances so far
   for (int64_t start = 0; start < n; start += chunk) {
-    auto r = reference.slice(0, start, std::min(n, start + chunk));
-    auto d2 = q2 + r.pow(2).sum(1).unsqueeze(0);  // |q|^2 + |r|^2 - 2 q.r
+    const int64_t m = std::min(n, start + chunk) - start;
+    auto r = reference.slice(0, start, start + m);
+    auto d2 = rows.narrow(1, best, m);
+    torch::add_out(d2, q2, r.pow(2).sum(1).unsqueeze(0));  // |q|^2 + |r|^2 - 2 q.r
     sgemm(queries, r.t(), d2, -2.0f, 1.0f);
-    auto merged = best.defined() ? torch::cat({best, d2}, 1) : d2;
-    best = std::get<0>(merged.topk(std::min<int64_t>(keep, merged.size(1)), 1, /*largest=*/false));
+    auto merged = rows.narrow(1, 0, best + m);
+    auto smallest = std::get<0>(merged.topk(std::min<int64_t>(keep, best + m), 1, /*largest=*/false));
+    best = smallest.size(1);
+    rows.narrow(1, 0, best).copy_(smallest);
   }
-  auto kth = best.select(1, best.size(1) - 1);
+  auto kth = rows.select(1, best - 1);
   return kth.clamp_min(0).sqrt();
 }
 

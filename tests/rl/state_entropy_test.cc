@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include "erlvlm/reward/cpu_memory.h"
+
 namespace erlvlm::rl {
 namespace {
 
@@ -30,6 +32,20 @@ TEST(StateEntropy, RunningStdMatchesTheWholeSample) {
   for (int i = 0; i < 8; ++i) s.update(x.slice(0, i * 500, (i + 1) * 500));
   EXPECT_NEAR(s.std(), x.std().item<double>(), 0.01);
   EXPECT_NEAR(s.mean, x.mean().item<double>(), 0.01);
+}
+
+// The k-NN keeps its memory as the stored states grow by one a step (the PEBBLE phase): libtorch's
+// block cache, which the app installs, is asked for no fresh large block after the first call.
+// Tensors sized by the states had made it ~200 here, and filled the cache with ~4 GB of
+// outgrown blocks in a paper-preset run.
+TEST(StateEntropy, KnnDistanceReusesItsMemoryAsTheStatesGrow) {
+  reward::cache_large_cpu_blocks();  // process-wide from here on, as in the app
+  torch::manual_seed(4);
+  auto states = torch::randn({1200, 39}), queries = torch::randn({512, 39});
+  knn_distance(queries, states.narrow(0, 0, 1000), 5);
+  const auto before = reward::cpu_block_cache_stats();
+  for (int64_t n = 1001; n <= 1200; ++n) knn_distance(queries, states.narrow(0, 0, n), 5);
+  EXPECT_LE(reward::cpu_block_cache_stats().fresh - before.fresh, 1u);
 }
 
 }  // namespace
