@@ -12,28 +12,29 @@ torch::Tensor knn_distance(const torch::Tensor& queries, const torch::Tensor& re
   torch::NoGradGuard no_grad;
   const int64_t n = reference.size(0), b = queries.size(0);
   const int64_t keep = std::min<int64_t>(k + 1, n);
-  // One buffer reused from call to call: [B, the k+1 smallest so far | a chunk's distances].
+  // Buffers reused from call to call: `buffer` holds [B, the k+1 smallest so far | a chunk's
+  // distances], contiguous at each chunk's width (topk reads it whole, as it read torch::cat's).
   // Tensors sized by the stored states, which grow every step, had left libtorch's block
   // cache (reward/cpu_memory.h) full of freed blocks that no later, larger call fits: ~4 GB
   // of the PEBBLE phase's resident memory.
-  thread_local torch::Tensor buffer;
-  if (!buffer.defined() || buffer.size(0) < b || buffer.size(1) < k + 1 + chunk)
-    buffer = torch::empty({std::max<int64_t>(b, buffer.defined() ? buffer.size(0) : 0), k + 1 + chunk});
-  auto rows = buffer.narrow(0, 0, b);
+  thread_local torch::Tensor buffer, squares;  // squares: a chunk's elements squared
+  if (!buffer.defined() || buffer.numel() < b * (k + 1 + chunk)) buffer = torch::empty({b * (k + 1 + chunk)});
+  if (!squares.defined() || squares.numel() < chunk * reference.size(1)) squares = torch::empty({chunk * reference.size(1)});
   auto q2 = queries.pow(2).sum(1, true);  // [B,1]
-  int64_t best = 0;                        // columns of rows holding the smallest squared distances so far
+  torch::Tensor smallest;                  // [B, <= k+1] smallest squared distances so far
   for (int64_t start = 0; start < n; start += chunk) {
-    const int64_t m = std::min(n, start + chunk) - start;
+    const int64_t m = std::min(n, start + chunk) - start, best = smallest.defined() ? smallest.size(1) : 0;
+    auto merged = buffer.narrow(0, 0, b * (best + m)).view({b, best + m});
+    if (best > 0) merged.narrow(1, 0, best).copy_(smallest);
     auto r = reference.slice(0, start, start + m);
-    auto d2 = rows.narrow(1, best, m);
-    torch::add_out(d2, q2, r.pow(2).sum(1).unsqueeze(0));  // |q|^2 + |r|^2 - 2 q.r
+    auto r_squared = squares.narrow(0, 0, r.numel()).view(r.sizes());
+    torch::pow_out(r_squared, r, 2);
+    auto d2 = merged.narrow(1, best, m);
+    torch::add_out(d2, q2, r_squared.sum(1).unsqueeze(0));  // |q|^2 + |r|^2 - 2 q.r
     sgemm(queries, r.t(), d2, -2.0f, 1.0f);
-    auto merged = rows.narrow(1, 0, best + m);
-    auto smallest = std::get<0>(merged.topk(std::min<int64_t>(keep, best + m), 1, /*largest=*/false));
-    best = smallest.size(1);
-    rows.narrow(1, 0, best).copy_(smallest);
+    smallest = std::get<0>(merged.topk(std::min<int64_t>(keep, best + m), 1, /*largest=*/false));
   }
-  auto kth = rows.select(1, best - 1);
+  auto kth = smallest.select(1, smallest.size(1) - 1);
   return kth.clamp_min(0).sqrt();
 }
 

@@ -41,10 +41,11 @@ TEST(StateEntropy, RunningStdMatchesTheWholeSample) {
 TEST(StateEntropy, KnnDistanceReusesItsMemoryAsTheStatesGrow) {
   reward::cache_large_cpu_blocks();  // process-wide from here on, as in the app
   torch::manual_seed(4);
-  auto states = torch::randn({1200, 39}), queries = torch::randn({512, 39});
-  knn_distance(queries, states.narrow(0, 0, 1000), 5);
+  // From 7,000 states of 39 floats the states' squares too are a large block (over 1 MiB).
+  auto states = torch::randn({7200, 39}), queries = torch::randn({512, 39});
+  knn_distance(queries, states.narrow(0, 0, 7000), 5);
   const auto before = reward::cpu_block_cache_stats();
-  for (int64_t n = 1001; n <= 1200; ++n) knn_distance(queries, states.narrow(0, 0, n), 5);
+  for (int64_t n = 7001; n <= 7200; ++n) knn_distance(queries, states.narrow(0, 0, n), 5);
   EXPECT_LE(reward::cpu_block_cache_stats().fresh - before.fresh, 1u);
 }
 
