@@ -422,6 +422,9 @@ void ImageNets<T>::pack(const std::vector<Member>& members, int64_t image_size) 
         heads_[m][q * channels + c] = kept<T>(members[m].head_weight[c * plane + q]);
     head_bias_[m] = kept<T>(members[m].head_bias);
   }
+  // The reference is kept across new weights; an image of another size has none.
+  if (has_reference() && static_cast<int64_t>(reference_image_.size()) != image_size * image_size * first_.channels())
+    set_reference(nullptr);
   if (has_reference()) compute_reference();
 }
 

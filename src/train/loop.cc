@@ -228,9 +228,11 @@ class Loop {
   void frame_of(int64_t slot, uint8_t* chw);
   void render_slot(int64_t slot, uint8_t* chw);  // from the stored simulator state
   // Keeps a step's frame (raw or compressed, as configured); the first one this process keeps
-  // is also the reward model's reference frame (RewardEnsemble::set_reference_frame).
+  // is also the reward model's reference frame (RewardEnsemble::set_reference_frame), given
+  // again to an ensemble that lacks it (a resume loads a new one after re-rendering the frames).
   void keep_frame(int64_t slot, const uint8_t* chw);
-  bool reference_frame_set_ = false;
+  void give_reference_frame();
+  std::vector<uint8_t> reference_frame_;
   Image image_of(int64_t slot);
   float reward_of_frame(const uint8_t* chw);
   // Slot in pending_frames_ for the next step's frame; reward_pending_steps() computes the
@@ -400,13 +402,16 @@ void Loop::keep_frame(int64_t slot, const uint8_t* chw) {
   const int64_t n = 3 * image_size_ * image_size_;
   if (store_.frames.defined()) std::memcpy(store_.frames.data_ptr<uint8_t>() + slot * n, chw, n);
   if (packed_frames_) packed_frames_->put(slot, chw);
-  if (!reference_frame_set_ && ensemble_) {
-    // The camera is fixed: most of every later frame repeats this one, and the reward CNN
-    // computes only what differs from it (the same rewards, bit for bit).
-    ensemble_->set_reference_frame(
-        torch::from_blob(const_cast<uint8_t*>(chw), {3, image_size_, image_size_}, torch::kUInt8));
-    reference_frame_set_ = true;
-  }
+  // The camera is fixed: most of every later frame repeats this one, and the reward CNN
+  // computes only what differs from it (the same rewards, bit for bit).
+  if (reference_frame_.empty()) reference_frame_.assign(chw, chw + n);
+  if (ensemble_ && !ensemble_->has_reference_frame()) give_reference_frame();
+}
+
+void Loop::give_reference_frame() {
+  if (reference_frame_.empty() || !ensemble_) return;
+  ensemble_->set_reference_frame(
+      torch::from_blob(reference_frame_.data(), {3, image_size_, image_size_}, torch::kUInt8));
 }
 
 void Loop::render_slot(int64_t slot, uint8_t* chw) {
@@ -892,6 +897,7 @@ void Loop::load_checkpoint(const fs::path& dir) {
     const bool bf16 = ensemble_->inference_bf16();
     *ensemble_ = reward::RewardEnsemble::load((dir / "reward").string());
     ensemble_->set_inference_bf16(bf16);
+    give_reference_frame();  // the loaded ensemble has none; the re-rendered frames set it above
     reward_opt_ = read_file((dir / "reward_opt.bin").string());
   }
   torch::Tensor g;

@@ -70,6 +70,7 @@ class RewardEnsemble {
   // outputs that a frame's differences from it reach (kernels::ImageNets::set_reference): the
   // same rewards bit for bit, in a fraction of the time where little moved.
   void set_reference_frame(const torch::Tensor& frame);
+  bool has_reference_frame() const { return reference_frame_.defined(); }
 
   void train_mode(bool on);
 
