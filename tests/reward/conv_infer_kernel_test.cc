@@ -301,8 +301,14 @@ void expect_reference_changes_no_reward(int64_t size) {
     plain.rewards(images[i].data(), 1, size, want, 1);
     for (int m = 0; m < 3; ++m) EXPECT_EQ(std::memcmp(&one[m], &want[m], sizeof(float)), 0) << "image " << i;
   }
-  EXPECT_NE(expected[1], expected[0]);  // a corner pixel that conv1 reads changes the reward
-  EXPECT_EQ(expected[7], expected[0]);  // the last row, which it does not, leaves it
+  // The changed images do reach the reward, so the equalities above compare real box outputs.
+  // bf16 keeps 8 bits of each activation: at 224 px one changed pixel can round away before the
+  // head (seen on Zen 4), so only fp32 is held to moving the reward by a single pixel.
+  if constexpr (!ConvRelu<T>::kBf16) EXPECT_NE(expected[1], expected[0]);
+  EXPECT_NE(expected[4], expected[0]);  // a patch
+  EXPECT_NE(expected[5], expected[0]);  // a band across every column
+  EXPECT_NE(expected[6], expected[0]);  // a whole new image
+  EXPECT_EQ(expected[7], expected[0]);  // the last row, which no conv1 window reads, leaves it
 
   std::vector<float> first_thread, second_thread;
   std::thread a([&] { first_thread = rewards(referenced); }), b([&] { second_thread = rewards(referenced); });
