@@ -1,4 +1,5 @@
 add_executable(erlvlm erlvlm.cc)
+target_compile_definitions(erlvlm PRIVATE ERLVLM_VERSION="${PROJECT_VERSION}" ERLVLM_BUILD_TYPE="${CMAKE_BUILD_TYPE}")
 target_link_libraries(erlvlm PRIVATE erlvlm_core CLI11::CLI11)
 # One file of sub-commands per module:
 target_sources(erlvlm PRIVATE cmd_reward.cc)

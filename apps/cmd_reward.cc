@@ -1,9 +1,11 @@
 // erlvlm reward fit | predict | example
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
+#include <unistd.h>
 
 #include "commands.h"
 #include "erlvlm/core/config.h"
@@ -26,7 +28,7 @@ namespace {
 struct FitArgs {
   std::string data, out;
   std::vector<std::string> configs, overrides;
-  bool force = false, quiet = false;
+  bool force = false, quiet = false, allow_outside_paths = false;
 };
 
 void print_summary(const RatingDataset& data, const FitSummary& summary) {
@@ -42,16 +44,72 @@ void print_summary(const RatingDataset& data, const FitSummary& summary) {
   }
 }
 
+// Where a fit may write its model: a new folder, an empty one, or (with --force) one that holds
+// a model. Anything else is the user's and is refused before the fit, as is a folder that
+// holds the dataset. The path comes back without a trailing separator, so that its scratch
+// sibling lies beside it.
+fs::path model_out_dir(const std::string& out_arg, const std::string& data, bool force) {
+  fs::path out = fs::absolute(out_arg).lexically_normal();
+  if (out.filename().empty()) out = out.parent_path();
+  if (out == out.root_path()) throw Error("--out " + out_arg + ": a model needs a folder of its own");
+  std::error_code ec;
+  const fs::path data_dir = fs::weakly_canonical(fs::absolute(data), ec);
+  const fs::path out_real = fs::weakly_canonical(out, ec);
+  const auto [end, _] = std::mismatch(out_real.begin(), out_real.end(), data_dir.begin(), data_dir.end());
+  if (end == out_real.end()) throw Error("--out " + out_arg + " holds the dataset --data " + data + ": choose another --out");
+  if (!fs::exists(out)) return out;
+  if (!fs::is_directory(out)) throw Error("--out " + out_arg + " exists and is not a folder");
+  if (fs::exists(out / "model.yaml")) {
+    if (!force) throw Error("--out " + out_arg + " already holds a model; choose another --out or pass --force");
+    return out;
+  }
+  if (!fs::is_empty(out))
+    throw Error("--out " + out_arg + " is not empty and holds no model: choose a new or empty folder (nothing in it was changed)");
+  return out;
+}
+
+// A scratch folder beside `out` that did not exist before (so removing it removes nothing of
+// the user's): the model appears at `out` only when the whole of it is written.
+fs::path new_scratch_dir(const fs::path& out) {
+  for (int i = 0;; ++i) {
+    fs::path scratch = out;
+    scratch += ".partial-" + std::to_string(::getpid()) + (i ? "-" + std::to_string(i) : std::string());
+    std::error_code ec;
+    if (fs::create_directory(scratch, ec)) return scratch;
+    if (ec) throw Error("cannot create " + scratch.string() + ": " + ec.message());
+  }
+}
+
+// Moves the written model to `out`: an empty folder is replaced by the rename itself; an old
+// model (--force) is moved aside first and removed only once the new one is in place.
+void replace_model_dir(const fs::path& scratch, const fs::path& out) {
+  std::error_code ec;
+  fs::path old;
+  if (fs::exists(out / "model.yaml")) {
+    old = new_scratch_dir(out.string() + ".old");
+    fs::remove(old);
+    fs::rename(out, old, ec);
+    if (ec) throw Error("cannot move the old model " + out.string() + " aside: " + ec.message());
+  }
+  fs::rename(scratch, out, ec);
+  if (ec) {
+    if (!old.empty()) fs::rename(old, out);
+    throw Error("cannot move the model into " + out.string() + ": " + ec.message());
+  }
+  if (!old.empty()) fs::remove_all(old, ec);
+}
+
 void run_fit(const FitArgs& a) {
   Config config = Config::resolve(reward_config_schema(), a.configs, a.overrides);
   FitSettings settings = fit_settings_from(config);
   NetSpec spec = net_spec_from(config);
-  if (fs::exists(fs::path(a.out) / "model.yaml") && !a.force)
-    throw Error(a.out + " already holds a model; choose another --out or pass --force");
-  if (fs::exists(a.out) && !fs::is_directory(a.out)) throw Error(a.out + " exists and is not a directory");
-  set_compute_threads(static_cast<int>(config.get_int("threads")));
+  const fs::path out = model_out_dir(a.out, a.data, a.force);
+  const int threads = compute_threads_from(config);
+  set_compute_threads(threads);
 
-  RatingDataset data = load_rating_dataset(a.data);
+  DatasetLoadOptions load;
+  load.allow_outside_paths = a.allow_outside_paths;
+  RatingDataset data = load_rating_dataset(a.data, load);
   RatedSegments segments;
   segments.labels = data.labels();
   segments.num_classes = data.info.num_ratings;
@@ -59,7 +117,7 @@ void run_fit(const FitArgs& a) {
     std::fprintf(stderr, "loading %zu segments x %lld frames at %lldx%lld\n", data.entries.size(),
                  static_cast<long long>(data.segment_length), static_cast<long long>(spec.image_size),
                  static_cast<long long>(spec.image_size));
-    segments.frames = load_frames(data, spec.image_size, std::max<int>(1, config.get_int("threads")));
+    segments.frames = load_frames(data, spec.image_size, threads);
   } else {
     segments.frames = load_inputs(data);
     spec.input_dim = segments.frames.size(2);
@@ -75,11 +133,7 @@ void run_fit(const FitArgs& a) {
   });
   progress.finish();
 
-  // Write into a scratch folder and move it into place: --out appears only after success.
-  fs::path out(a.out);
-  fs::path scratch = out;
-  scratch += ".partial";
-  fs::remove_all(scratch);
+  const fs::path scratch = new_scratch_dir(out);
   nlohmann::json summary_json{{"passes", summary.passes.size()},
                               {"stopped_early", summary.stopped_early},
                               {"loss", summary.last().loss},
@@ -91,30 +145,41 @@ void run_fit(const FitArgs& a) {
   std::vector<double> class_acc;
   for (double v : summary.last().class_accuracy) class_acc.push_back(std::isnan(v) ? -1.0 : v);
   summary_json["class_accuracy"] = class_acc;
-  ensemble.save(scratch.string());
-  config.save((scratch / "config.yaml").string());
-  write_file_atomic((scratch / "fit_summary.json").string(), summary_json.dump(2) + "\n");
-  fs::remove_all(out);
-  fs::rename(scratch, out);
+  try {
+    ensemble.save(scratch.string());
+    config.save((scratch / "config.yaml").string());
+    write_file_atomic((scratch / "fit_summary.json").string(), summary_json.dump(2) + "\n");
+    replace_model_dir(scratch, out);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(scratch, ec);
+    throw;
+  }
   print_summary(data, summary);
-  std::printf("model written to %s\n", a.out.c_str());
+  std::printf("model written to %s\n", out.c_str());
 }
 
 struct PredictArgs {
   std::string model, data;
   std::vector<std::string> images;
   int threads = 2;
+  bool allow_outside_paths = false;
 };
 
 void run_predict(const PredictArgs& a) {
   if (a.data.empty() == a.images.empty()) throw Error("reward predict needs either --data DIR or IMAGE paths");
+  if (a.threads < 0 || a.threads > kMaxThreads)
+    throw Error("--threads must be in 0.." + std::to_string(kMaxThreads) + " (0 = all cores), got " + std::to_string(a.threads));
   set_compute_threads(a.threads);
   RewardEnsemble ensemble = RewardEnsemble::load(a.model);
   if (ensemble.spec().kind != NetKind::Cnn) throw Error(a.model + ": predict takes images; this model is a state-action MLP");
   const int64_t size = ensemble.spec().image_size;
   std::vector<std::string> names, paths;
   if (!a.data.empty()) {
-    RatingDataset data = load_rating_dataset(a.data, false);
+    DatasetLoadOptions load;
+    load.require_two_classes = false;
+    load.allow_outside_paths = a.allow_outside_paths;
+    RatingDataset data = load_rating_dataset(a.data, load);
     for (const auto& e : data.entries)
       for (const auto& f : e.frames) names.push_back(f), paths.push_back((fs::path(a.data) / f).string());
   } else {
@@ -157,6 +222,8 @@ void register_reward_commands(CLI::App& app) {
   fit->add_option("--config", fit_args->configs, "YAML config file(s), applied in order")->allow_extra_args(false);
   fit->add_flag("--force", fit_args->force, "replace an existing model in --out");
   fit->add_flag("--quiet", fit_args->quiet, "no progress line");
+  fit->add_flag("--allow-outside-paths", fit_args->allow_outside_paths,
+                "read frames named by absolute paths or paths leaving the dataset folder");
   fit->add_option("overrides", fit_args->overrides, "key=value settings, e.g. reward_loss=ce");
   fit->footer("Settings (key=value):\n" + reward_config_schema().describe());
   fit->callback([fit_args] { run_fit(*fit_args); });
@@ -166,6 +233,8 @@ void register_reward_commands(CLI::App& app) {
   predict->add_option("--model", predict_args->model, "model directory written by reward fit")->required();
   predict->add_option("--data", predict_args->data, "a rating dataset folder: predict all its frames");
   predict->add_option("--threads", predict_args->threads, "compute threads");
+  predict->add_flag("--allow-outside-paths", predict_args->allow_outside_paths,
+                    "read frames named by absolute paths or paths leaving the dataset folder");
   predict->add_option("images", predict_args->images, "image files (PNG/JPEG)");
   predict->callback([predict_args] { run_predict(*predict_args); });
 

@@ -26,13 +26,16 @@ struct TeacherFlags {
   std::vector<std::string> config_files, overrides;
   std::string kind, description, base_url, model, cache_dir;
   int num_ratings = 0, concurrency = 0;
+  bool no_cache = false;
 
   void add_to(CLI::App* cmd) {
     cmd->add_option("--teacher", kind, "synthetic | gemini | openai (config teacher.kind)");
     cmd->add_option("--num-ratings", num_ratings, "rating levels n (config num_ratings)");
     cmd->add_option("--base-url", base_url, "endpoint base URL (config teacher.base_url)");
     cmd->add_option("--model", model, "model of both stages (config teacher.model)");
-    cmd->add_option("--cache-dir", cache_dir, "answer store folder (config teacher.cache_dir)");
+    auto* dir = cmd->add_option("--cache-dir", cache_dir,
+                                "answer store folder (config teacher.cache_dir; default $XDG_CACHE_HOME/erlvlm/answers)");
+    cmd->add_flag("--no-cache", no_cache, "keep no answer store (every query is asked and paid for)")->excludes(dir);
     cmd->add_option("--concurrency", concurrency, "concurrent requests (config teacher.concurrency)");
     cmd->add_option("--config", config_files, "YAML config file (repeatable), applied in order")->allow_extra_args(false);
     cmd->add_option("--set", overrides, "key=value config override (repeatable), after the files")->allow_extra_args(false);
@@ -50,7 +53,13 @@ struct TeacherFlags {
     if (num_ratings > 0) o.push_back("num_ratings=" + std::to_string(num_ratings));
     if (concurrency > 0) o.push_back("teacher.concurrency=" + std::to_string(concurrency));
     o.insert(o.end(), overrides.begin(), overrides.end());
-    return Config::resolve(teacher_config_schema(), config_files, o);
+    Config config = Config::resolve(teacher_config_schema(), config_files, o);
+    // A paid answer is kept unless the user says otherwise: the user's store, shared by every
+    // command that asks a VLM (a run directory keeps its own).
+    if (no_cache) config.set("teacher.cache_dir", "\"\"", "--no-cache");
+    else if (!config.is_set("teacher.cache_dir") && config.get_string("teacher.kind") != "synthetic")
+      config.set("teacher.cache_dir", nlohmann::json(teacher::default_store_dir()).dump(), "default answer store");
+    return config;
   }
 };
 
@@ -114,7 +123,8 @@ void register_teacher_commands(CLI::App& app) {
     cmd->add_option("--episode", std::get<3>(*opt), "episode of the recording")->capture_default_str();
     cmd->add_option("--stride", std::get<4>(*opt), "rate every k-th step")->capture_default_str();
     cmd->add_option("--trials", std::get<5>(*opt), "repeated trials")->capture_default_str();
-    cmd->add_flag("--use-cache", std::get<6>(*opt), "answer from the store (off: each trial asks again)");
+    cmd->add_flag("--use-cache", std::get<6>(*opt),
+                  "answer from the store (off: each trial asks again; the answers are stored all the same)");
     cmd->callback([flags, opt] {
       auto& [task, recording, out, episode, stride, trials, use_cache] = *opt;
       if (trials < 1) throw Error("--trials must be at least 1");
@@ -131,7 +141,7 @@ void register_teacher_commands(CLI::App& app) {
         recording = rollout.record_dir;
       }
       Config config = flags->resolve();
-      if (!use_cache) config.set("teacher.cache_dir", "\"\"", "consistency (each trial asks again)");
+      if (!use_cache) config.set("teacher.cache_read", "false", "consistency (each trial asks again)");
       if (config.get_string("task_description").empty() && config.get_string("teacher.kind") != "synthetic")
         throw Error("consistency needs a task description: --description \"...\" (or task_description)");
       auto traj = teacher::load_recording(recording, episode, stride);

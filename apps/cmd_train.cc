@@ -8,6 +8,7 @@
 #include "commands.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/core/error.h"
+#include "erlvlm/train/run_dir.h"
 #include "erlvlm/train/train.h"
 
 namespace erlvlm::cli {
@@ -38,8 +39,7 @@ void run_train(const TrainArgs& a) {
         throw Error("--resume names the run directory; do not also pass a different --run-dir");
       o.run_dir = a.resume;
       o.resume = true;
-      if (!fs::exists(fs::path(a.resume) / "config.yaml"))
-        throw Error(a.resume + " holds no run (no config.yaml) to resume");
+      train::RunDir::check_resumable(a.resume);
       std::vector<std::string> files = a.configs;
       if (files.empty()) files.push_back((fs::path(a.resume) / "config.yaml").string());
       return train::resolve_train_config(files, a.overrides);
@@ -79,6 +79,8 @@ void register_train_commands(CLI::App& app) {
   ev->add_option("--episodes", eval_args->second.episodes, "episodes");
   ev->add_option("--record", eval_args->second.record_dir, "write each episode's frames (PNG) into this folder");
   ev->callback([eval_args] {
+    if (eval_args->second.episodes < 1)
+      throw Error("--episodes must be >= 1, got " + std::to_string(eval_args->second.episodes));
     eval_args->second.show_progress = true;
     auto r = train::evaluate_run(eval_args->first, eval_args->second);
     if (r.reward_precision != r.run_reward_precision)

@@ -14,6 +14,5 @@ teacher:
   requests_per_minute: 60             # quotas are per project, not per key
   max_retries: 4
   timeout_s: 120
-  cache_dir: .erlvlm/answers          # the answer store: a repeated query costs nothing
 num_ratings: 3
 rating_labels: [Bad, Average, Good]

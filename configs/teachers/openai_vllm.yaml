@@ -13,4 +13,3 @@ teacher:
   max_output_tokens: 1024
   concurrency: 8                      # local servers queue requests; long timeouts
   timeout_s: 300
-  cache_dir: .erlvlm/answers

@@ -1,5 +1,6 @@
 #include "erlvlm/core/config.h"
 
+#include <yaml-cpp/depthguard.h>
 #include <yaml-cpp/yaml.h>
 
 #include <algorithm>
@@ -14,6 +15,7 @@
 #include "erlvlm/core/system.h"
 
 namespace erlvlm {
+namespace fs = std::filesystem;
 namespace {
 
 const char* type_name(ConfigType t) {
@@ -168,7 +170,47 @@ YAML::Node to_node(const ConfigValue& v) {
   return n;
 }
 
+// "origin:line: malformed YAML: why" (no line where yaml-cpp knows none).
+Error yaml_error(const std::string& origin, const YAML::Mark& mark, const std::string& why) {
+  std::string at = mark.is_null() ? "" : ":" + std::to_string(mark.line + 1);
+  return Error(origin + at + ": malformed YAML: " + why);
+}
+
 }  // namespace
+
+// ---------------------------------------------------------------- YAML files
+
+YAML::Node parse_yaml(const std::string& text, const std::string& origin) {
+  YAML::Node root;
+  try {
+    root = YAML::Load(text);
+  } catch (const YAML::DeepRecursion& e) {  // its own message says only "bad file"
+    throw yaml_error(origin, e.mark, "nested more than " + std::to_string(e.depth()) + " levels deep");
+  } catch (const YAML::Exception& e) {
+    throw yaml_error(origin, e.mark, e.msg);
+  }
+  // Count the nodes a walk would visit, each alias as often as it is used; iterative, so that
+  // deep nesting cannot overflow the stack here.
+  size_t visited = 0;
+  std::vector<YAML::Node> pending{root};
+  while (!pending.empty()) {
+    YAML::Node node = pending.back();
+    pending.pop_back();
+    if (++visited > kMaxYamlNodes)
+      throw Error(origin + ": too many nodes (alias expansion?): over " +
+                  std::to_string(kMaxYamlNodes) + " in one YAML document");
+    if (node.IsMap()) {
+      for (const auto& kv : node) pending.push_back(kv.first), pending.push_back(kv.second);
+    } else if (node.IsSequence()) {
+      for (const auto& item : node) pending.push_back(item);
+    }
+  }
+  return root;
+}
+
+YAML::Node load_yaml_file(const std::string& path, const std::string& what) {
+  return parse_yaml(read_regular_file(path, kMaxConfigFileBytes, what), path);
+}
 
 // ---------------------------------------------------------------- schema
 
@@ -216,6 +258,12 @@ const ConfigKey* ConfigSchema::find(const std::string& key) const {
   return nullptr;
 }
 
+bool ConfigSchema::has_prefix(const std::string& prefix) const {
+  for (const auto& k : keys_)
+    if (k.key.compare(0, prefix.size(), prefix) == 0) return true;
+  return false;
+}
+
 std::string ConfigSchema::describe() const {
   std::ostringstream os;
   for (const auto& k : keys_) {
@@ -247,38 +295,65 @@ Config Config::resolve(const ConfigSchema& schema, const std::vector<std::string
 }
 
 void Config::apply_yaml_file(const std::string& path) {
-  if (!std::filesystem::exists(path)) throw Error("config file not found: " + path);
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(path);
-  } catch (const YAML::Exception& e) {
-    throw Error(path + ":" + std::to_string(e.mark.line + 1) + ": malformed YAML: " + e.msg);
+  // Follow `extends:` from this file to its root preset, reading each file once; the base is
+  // applied first so that each file overrides what it extends.
+  std::vector<std::pair<std::string, YAML::Node>> chain;  // the file first, its root preset last
+  std::vector<std::string> identities;  // canonical paths of `chain`, to detect cycles
+  std::string file = path, extends_line;  // extends_line: "child.yaml:1", where `file` was named
+  for (;;) {
+    std::error_code ec;
+    fs::path canonical = fs::weakly_canonical(fs::absolute(file, ec), ec);
+    const std::string identity = ec ? file : canonical.string();
+    auto seen = std::find(identities.begin(), identities.end(), identity);
+    if (seen != identities.end()) {
+      std::string cycle;
+      for (auto i = chain.begin() + (seen - identities.begin()); i != chain.end(); ++i)
+        cycle += i->first + " -> ";
+      throw Error(extends_line + ": 'extends' makes a cycle: " + cycle + file);
+    }
+    if (static_cast<int>(chain.size()) == kMaxExtendsDepth)
+      throw Error(extends_line + ": 'extends' chain from " + path + " is deeper than " +
+                  std::to_string(kMaxExtendsDepth) + " files");
+    YAML::Node root;
+    try {
+      root = load_yaml_file(file, "config file");
+    } catch (const Error& e) {
+      if (extends_line.empty()) throw;
+      throw Error(extends_line + ": 'extends': " + e.what());
+    }
+    chain.emplace_back(file, root);
+    identities.push_back(identity);
+    const YAML::Node& const_root = root;  // a const lookup adds no key
+    if (!const_root.IsMap() || !const_root["extends"]) break;
+    const YAML::Node extends = const_root["extends"];
+    extends_line = file + ":" + std::to_string(extends.Mark().line + 1);
+    if (!extends.IsScalar() || extends.Scalar().empty())
+      throw Error(extends_line + ": 'extends' must name one YAML file");
+    file = (fs::path(file).parent_path() / extends.Scalar()).string();
   }
-  if (root.IsMap() && root["extends"]) {
-    auto base = std::filesystem::path(path).parent_path() / root["extends"].as<std::string>();
-    apply_yaml_file(base.string());
-  }
-  apply_yaml_text(read_file(path), path);
+  for (auto i = chain.rbegin(); i != chain.rend(); ++i) apply_yaml(i->second, i->first);
 }
 
 void Config::apply_yaml_text(const std::string& text, const std::string& origin) {
-  YAML::Node root;
-  try {
-    root = YAML::Load(text);
-  } catch (const YAML::Exception& e) {
-    throw Error(origin + ":" + std::to_string(e.mark.line + 1) + ": malformed YAML: " + e.msg);
-  }
+  apply_yaml(parse_yaml(text, origin), origin);
+}
+
+void Config::apply_yaml(const YAML::Node& root, const std::string& origin) {
   if (root.IsNull()) return;
   if (!root.IsMap()) throw Error(origin + ": a config file must be a map of key: value");
+  std::set<std::string> given;  // dotted keys of this document, to refuse one given twice
   // Walk nested maps; a map whose dotted path is a declared key is that key's value.
   std::function<void(const YAML::Node&, const std::string&)> walk = [&](const YAML::Node& map,
                                                                         const std::string& prefix) {
     for (const auto& kv : map) {
-      std::string key = prefix + kv.first.as<std::string>();
+      std::string line = origin + ":" + std::to_string(kv.first.Mark().line + 1);
+      if (!kv.first.IsScalar()) throw Error(line + ": a config key must be a plain name");
+      std::string key = prefix + kv.first.Scalar();
+      if (!given.insert(key).second) throw Error(line + ": config key '" + key + "' given twice");
       if (prefix.empty() && key == "extends") continue;
       const ConfigKey* k = schema_.find(key);
-      std::string line = origin + ":" + std::to_string(kv.first.Mark().line + 1);
-      if (!k && kv.second.IsMap()) {
+      // A map is a group of keys only where declared keys start with its path ("teacher.").
+      if (!k && kv.second.IsMap() && schema_.has_prefix(key + ".")) {
         walk(kv.second, key + ".");
         continue;
       }

@@ -5,20 +5,35 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
-#include <fstream>
+#include <limits>
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 
 namespace erlvlm {
 
-Image decode_image(const std::vector<uint8_t>& bytes, const std::string& origin) {
+namespace {
+
+std::string stb_reason() {
+  const char* reason = stbi_failure_reason();
+  return reason ? reason : "unknown format";
+}
+
+Image decode(const uint8_t* bytes, size_t length, const std::string& origin) {
+  if (length == 0) throw Error(origin + ": image file is empty");
+  if (length > static_cast<size_t>(std::numeric_limits<int>::max()))
+    throw Error(origin + ": image data too large to decode");
+  const int size = static_cast<int>(length);
   int w = 0, h = 0, channels = 0;
-  unsigned char* data = stbi_load_from_memory(bytes.data(), static_cast<int>(bytes.size()), &w, &h,
-                                              &channels, 3);
+  // Read the header first: a small compressed file can declare a huge image (a zlib bomb).
+  if (!stbi_info_from_memory(bytes, size, &w, &h, &channels))
+    throw Error(origin + ": cannot decode image (" + stb_reason() + ")");
+  if (w <= 0 || h <= 0 || static_cast<int64_t>(w) * h > kMaxImagePixels)
+    throw Error(origin + ": image of " + std::to_string(w) + "x" + std::to_string(h) +
+                " pixels, over the limit of " + std::to_string(kMaxImagePixels) + " pixels");
+  unsigned char* data = stbi_load_from_memory(bytes, size, &w, &h, &channels, 3);
   if (!data) {
-    throw Error(origin + ": cannot decode image (" + std::string(stbi_failure_reason()) + ")");
+    throw Error(origin + ": cannot decode image (" + stb_reason() + ")");
   }
   Image img(w, h);
   std::copy(data, data + static_cast<size_t>(w) * h * 3, img.pixels.begin());
@@ -26,12 +41,15 @@ Image decode_image(const std::vector<uint8_t>& bytes, const std::string& origin)
   return img;
 }
 
+}  // namespace
+
+Image decode_image(const std::vector<uint8_t>& bytes, const std::string& origin) {
+  return decode(bytes.data(), bytes.size(), origin);
+}
+
 Image load_image(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) throw Error(path + ": image file not found or unreadable");
-  std::vector<uint8_t> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
-  if (bytes.empty()) throw Error(path + ": image file is empty");
-  return decode_image(bytes, path);
+  const std::string bytes = read_regular_file(path, kMaxImageFileBytes, "image file");
+  return decode(reinterpret_cast<const uint8_t*>(bytes.data()), bytes.size(), path);
 }
 
 std::vector<uint8_t> encode_png(const Image& image) {

@@ -1,5 +1,8 @@
 #include "erlvlm/reward/config.h"
 
+#include <algorithm>
+#include <thread>
+
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 
@@ -69,7 +72,15 @@ FitSettings fit_settings_from(const Config& c) {
   if (f.lr <= 0) throw Error("reward_lr must be > 0");
   if (f.batch_size < 2) throw Error("reward_train_batch must be >= 2");
   if (f.max_passes < 1) throw Error("epochs must be >= 1");
+  if (c.get_int("seed") < 0) throw Error("seed must be >= 0, got " + std::to_string(c.get_int("seed")));
   return f;
+}
+
+int compute_threads_from(const Config& c) {
+  const int64_t threads = c.get_int("threads");
+  if (threads < 0 || threads > kMaxThreads)
+    throw Error("threads must be in 0.." + std::to_string(kMaxThreads) + " (0 = all cores), got " + std::to_string(threads));
+  return threads == 0 ? static_cast<int>(std::max(1u, std::thread::hardware_concurrency())) : static_cast<int>(threads);
 }
 
 NetSpec net_spec_from(const Config& c) {
@@ -79,9 +90,11 @@ NetSpec net_spec_from(const Config& c) {
   s.hidden = c.get_int("reward_hidden");
   s.layers = c.get_int("reward_layers");
   s.ensemble_size = c.get_int("ensemble_size");
-  if (s.ensemble_size < 1) throw Error("ensemble_size must be >= 1");
-  if (s.kind == NetKind::Cnn && s.image_size < 47)
-    throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(s.image_size));
+  if (s.ensemble_size < 1 || s.ensemble_size > kMaxEnsembleSize)
+    throw Error("ensemble_size must be in 1.." + std::to_string(kMaxEnsembleSize) + ", got " + std::to_string(s.ensemble_size));
+  if (s.kind == NetKind::Cnn && (s.image_size < 47 || s.image_size > kMaxImageSize))
+    throw Error("image_size must be in 47.." + std::to_string(kMaxImageSize) + " for the reward CNN, got " +
+                std::to_string(s.image_size));
   return s;
 }
 

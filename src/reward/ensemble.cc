@@ -14,8 +14,10 @@
 #include <filesystem>
 #include <thread>
 
+#include "erlvlm/core/config.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
+#include "erlvlm/reward/archive_file.h"
 #include "conv_infer_kernel.h"
 #include "conv_shape.h"
 #include "conv_grad_kernel.h"
@@ -361,8 +363,7 @@ void RewardEnsemble::save(const std::string& dir, const std::string& extra_yaml)
     auto path = (fs::path(dir) / ("member_" + std::to_string(m) + ".pt")).string();
     torch::serialize::OutputArchive archive;
     modules_[m]->save(archive);
-    archive.save_to(path + ".tmp");
-    fs::rename(path + ".tmp", path);
+    save_archive_file(archive, path);
   }
   // model.yaml last: a directory with a model.yaml is complete.
   write_file_atomic((fs::path(dir) / "model.yaml").string(),
@@ -372,12 +373,7 @@ void RewardEnsemble::save(const std::string& dir, const std::string& extra_yaml)
 RewardEnsemble RewardEnsemble::load(const std::string& dir) {
   auto yaml_path = (fs::path(dir) / "model.yaml").string();
   if (!fs::exists(yaml_path)) throw Error(dir + ": not a reward model directory (no model.yaml)");
-  YAML::Node y;
-  try {
-    y = YAML::LoadFile(yaml_path);
-  } catch (const YAML::Exception& ex) {
-    throw Error(yaml_path + ": malformed YAML: " + ex.msg);
-  }
+  const YAML::Node y = load_yaml_file(yaml_path, "model file");
   NetSpec spec;
   try {
     spec.kind = y["net"].as<std::string>() == "mlp" ? NetKind::Mlp : NetKind::Cnn;
@@ -393,9 +389,9 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
   for (int64_t m = 0; m < spec.ensemble_size; ++m) {
     auto path = (fs::path(dir) / ("member_" + std::to_string(m) + ".pt")).string();
     if (!fs::exists(path)) throw Error(path + ": missing ensemble member");
+    torch::serialize::InputArchive archive;
+    load_archive_file(archive, path);
     try {
-      torch::serialize::InputArchive archive;
-      archive.load_from(path);
       ens.modules_[m]->load(archive);
     } catch (const c10::Error& ex) {
       throw Error(path + ": cannot load ensemble member (corrupt or from another model shape)");

@@ -51,7 +51,8 @@ Image draw_scene(int64_t size, double x, std::mt19937_64& rng) {
 std::vector<ExampleItem> write_example_dataset(const std::string& dir,
                                                const ExampleDatasetOptions& o) {
   if (o.count < 2) throw Error("the example dataset needs at least 2 images");
-  if (o.num_ratings < 2) throw Error("num_ratings must be >= 2");
+  if (o.num_ratings < 2 || o.num_ratings > kMaxNumRatings)
+    throw Error("num_ratings must be in 2.." + std::to_string(kMaxNumRatings));
   if (o.noise < 0 || o.noise > 1) throw Error("noise must be in [0, 1]");
   fs::create_directories(fs::path(dir) / "images");
   std::mt19937_64 rng(o.seed);

@@ -2,20 +2,14 @@
 
 #include <atomic>
 
+#include "erlvlm/core/system.h"
+
 namespace erlvlm::reward::kernels {
 
 namespace {
 std::atomic<bool> avx2_only{false};
 
-bool cpu_supports(bool avx512) {
-#if defined(__x86_64__) && defined(__GNUC__)
-  if (avx512) return __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw");
-  return __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
-#else
-  (void)avx512;
-  return false;
-#endif
-}
+bool cpu_supports(bool avx512) { return cpu_level() >= (avx512 ? CpuLevel::Avx512 : CpuLevel::Avx2); }
 }  // namespace
 
 bool cpu_has_avx512() {

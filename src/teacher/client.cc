@@ -95,7 +95,7 @@ void KeyPool::disable(int index) {
 
 std::string KeyPool::redact(std::string text) const {
   for (const auto& k : keys_) {
-    if (k.empty()) continue;
+    if (k.size() < kMinSecretLength) continue;
     size_t pos = 0;
     while ((pos = text.find(k, pos)) != std::string::npos) {
       text.replace(pos, k.size(), "[redacted]");
@@ -103,6 +103,12 @@ std::string KeyPool::redact(std::string text) const {
     }
   }
   return text;
+}
+
+bool KeyPool::appears_in(const std::string& text) const {
+  for (const auto& k : keys_)
+    if (k.size() >= kMinSecretLength && text.find(k) != std::string::npos) return true;
+  return false;
 }
 
 std::vector<std::string> keys_from_env(const std::string& names) {

@@ -10,6 +10,7 @@
 #include <sstream>
 
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/gnuplot.h"
 #include "erlvlm/core/system.h"
 
 namespace fs = std::filesystem;
@@ -18,8 +19,8 @@ namespace erlvlm::teacher {
 
 Trajectory load_recording(const std::string& dir, int episode, int stride) {
   std::string index = (fs::path(dir) / "index.jsonl").string();
-  std::ifstream in(index);
-  if (!in) throw Error(index + ": cannot read (is " + dir + " a recording from `erlvlm env rollout --record`?)");
+  if (!fs::exists(index)) throw Error(index + ": not found (is " + dir + " a recording from `erlvlm env rollout --record`?)");
+  std::istringstream in(read_regular_file(index, kMaxRatingsFileBytes, "recording index"));
   Trajectory t;
   std::string line;
   int line_no = 0, kept = 0;
@@ -32,14 +33,22 @@ Trajectory load_recording(const std::string& dir, int episode, int stride) {
     } catch (const nlohmann::json::exception& e) {
       throw Error(index + ":" + std::to_string(line_no) + ": not JSON");
     }
-    if (j.value("episode", -1) != episode) continue;
-    if (kept++ % std::max(1, stride) != 0) continue;
-    if (!j.contains("frames") || !j["frames"].is_array() || j["frames"].empty())
-      throw Error(index + ":" + std::to_string(line_no) + ": no \"frames\"");
-    t.frames.push_back(load_image((fs::path(dir) / j["frames"].back().get<std::string>()).string()));
-    t.success.push_back(j.value("success", false));
-    t.progress.push_back(j.value("progress", 0.0));
-    t.steps.push_back(j.value("step", static_cast<int>(t.steps.size())));
+    const std::string where = index + ":" + std::to_string(line_no) + ": ";
+    try {
+      if (j.value("episode", -1) != episode) continue;
+      if (kept++ % std::max(1, stride) != 0) continue;
+      if (!j.contains("frames") || !j["frames"].is_array() || j["frames"].empty() || !j["frames"].back().is_string())
+        throw Error(where + "no \"frames\"");
+      const std::string frame = j["frames"].back().get<std::string>();
+      const std::string problem = relative_path_problem(frame);
+      if (!problem.empty()) throw Error(where + "frame path " + problem + " (frames are relative to the recording)");
+      t.frames.push_back(load_image((fs::path(dir) / frame).string()));
+      t.success.push_back(j.value("success", false));
+      t.progress.push_back(j.value("progress", 0.0));
+      t.steps.push_back(j.value("step", static_cast<int>(t.steps.size())));
+    } catch (const nlohmann::json::exception& e) {
+      throw Error(where + "a field of the wrong type (" + e.what() + ")");
+    }
   }
   if (t.frames.empty()) throw Error(index + ": no steps of episode " + std::to_string(episode));
   return t;
@@ -104,15 +113,6 @@ ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, in
 
 namespace {
 
-std::string quote_gp(const std::string& s) {
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"' || c == '\\') out += '\\';
-    out += c;
-  }
-  return out + "\"";
-}
-
 nlohmann::json number_or_null(double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); }
 
 }  // namespace
@@ -163,8 +163,8 @@ void write_consistency_report(const ConsistencyResult& r, const std::vector<std:
   std::ostringstream gp;
   gp << "set terminal pngcairo size " << std::max(640, std::min(2400, steps * 8 + 200)) << ","
      << 120 + 28 * (trials + 1) << " font 'sans,10'\n"
-     << "set output " << quote_gp((fs::path(out_dir) / "consistency.png").string()) << "\n"
-     << "set title " << quote_gp(title + "  (agreement " + std::to_string(r.mean_agreement).substr(0, 5) +
+     << "set output 'consistency.png'\n"
+     << "set title " << gnuplot_text(title + "  (agreement " + std::to_string(r.mean_agreement).substr(0, 5) +
                                  ", accuracy " +
                                  (std::isnan(r.accuracy_mean) ? std::string("n/a")
                                                               : std::to_string(r.accuracy_mean).substr(0, 5)) + ")")
@@ -173,7 +173,7 @@ void write_consistency_report(const ConsistencyResult& r, const std::vector<std:
      << "set ytics (\"success\" 0";
   for (int t = 1; t <= trials; ++t) gp << ", \"trial " << t << "\" " << t;
   gp << ")\nset cbrange [-0.5:" << top + 0.5 << "]\nset cbtics (";
-  for (int i = 0; i <= top; ++i) gp << (i ? ", " : "") << quote_gp(labels[i]) << " " << i;
+  for (int i = 0; i <= top; ++i) gp << (i ? ", " : "") << gnuplot_text(labels[i]) << " " << i;
   gp << ")\nset palette maxcolors " << top + 1 << "\nset palette defined (0 '#d7191c', "
      << (top > 1 ? "0.5 '#fdae61', " : "") << "1 '#1a9641')\n";
   if (!r.steps.empty()) {
@@ -182,21 +182,9 @@ void write_consistency_report(const ConsistencyResult& r, const std::vector<std:
     for (int i = 0; i < steps; i += every) gp << (i ? ", " : "") << "\"" << r.steps[i] << "\" " << i;
     gp << ")\n";
   }
-  gp << "unset key\nplot " << quote_gp(dat_path) << " matrix with image\n";
-  std::string gp_path = (fs::path(out_dir) / "consistency.gp").string();
-  write_file_atomic(gp_path, gp.str());
-  std::string cmd = "gnuplot '" + gp_path + "' 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  if (!p) throw Error("cannot run gnuplot (install gnuplot-nox)");
-  std::string output;
-  char buf[256];
-  while (fgets(buf, sizeof buf, p)) output += buf;
-  int rc = pclose(p);
-  if (rc != 0) {
-    auto nl = output.find('\n');
-    throw Error("gnuplot failed on " + gp_path + ": " + output.substr(0, nl == std::string::npos ? 200 : nl) +
-                (rc == 127 * 256 ? " (install gnuplot-nox)" : ""));
-  }
+  gp << "unset key\nplot 'consistency.dat' matrix with image\n";
+  write_file_atomic((fs::path(out_dir) / "consistency.gp").string(), gp.str());
+  run_gnuplot(out_dir, "consistency.gp");
 }
 
 }  // namespace erlvlm::teacher

@@ -20,6 +20,7 @@ const char* failure_name(Failure f) {
     case Failure::Empty: return "empty";
     case Failure::Truncated: return "truncated";
     case Failure::Malformed: return "malformed";
+    case Failure::TooLarge: return "too_large";
     case Failure::OutOfScale: return "out_of_scale";
     case Failure::Budget: return "budget";
     case Failure::NoGroundTruth: return "no_ground_truth";
@@ -55,13 +56,23 @@ ConfigSchema teacher_config_schema() {
       .add_double("teacher.backoff_max_s", 60.0, "longest backoff wait")
       .add_double("teacher.max_retry_wait_s", 120.0,
                   "longest server retry hint waited for; a longer one fails the query")
-      .add_double("teacher.timeout_s", 120.0, "read timeout of one request")
+      .add_double("teacher.timeout_s", 120.0,
+                  "read timeout: longest silence of the server within one request")
+      .add_double("teacher.request_deadline_s", 600.0,
+                  "longest time one request may take in all, however the server trickles its answer")
       .add_double("teacher.connect_timeout_s", 10.0, "connect timeout of one request")
+      .add_int("teacher.max_response_bytes", 8 << 20,
+               "largest response body read; a longer one is cut off and fails as too_large")
+      .add_int("teacher.max_answer_bytes", 128 << 10,
+               "largest answer text of a stage (the analysis goes into the rating request and the "
+               "store); a longer one fails as too_large")
       .add_string("teacher.ca_cert_file", "",
                   "https: PEM file of the CA(s) to trust, e.g. a gateway's (\"\" = the system's)")
       .add_double("teacher.requests_per_minute", 0, "client-side request limit (0 = none)")
       .add_int("teacher.budget", 0, "most queries (segments asked) this teacher sends (0 = no limit)")
       .add_string("teacher.cache_dir", "", "answer store folder (\"\" = no store)")
+      .add_bool("teacher.cache_read", true,
+                "answer a repeated query from the store (false: ask again, still storing the answer)")
       .add_double("teacher.temperature", 0.0, "sampling temperature")
       .add_int("teacher.max_output_tokens", 1024, "output token cap of each stage")
       .add_int("teacher.seed", 0, "seed (synthetic noise; sent to OpenAI-compatible servers)")

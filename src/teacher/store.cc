@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <cstdlib>
+#include <ctime>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -73,10 +75,35 @@ void AnswerStore::put(const std::string& key, nlohmann::json entry,
   write_file_atomic(path, entry.dump(1, ' ', false, nlohmann::json::error_handler_t::replace) + "\n");
 }
 
+void AnswerStore::record_sent(const std::string& key) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::ofstream out(fs::path(dir_) / "sent.jsonl", std::ios::app);
+  out << nlohmann::json{{"key", key}, {"time", static_cast<int64_t>(std::time(nullptr))}}.dump() << "\n";
+  out.flush();
+  if (!out) throw Error("answer store " + dir_ + ": cannot write sent.jsonl (disk full?)");
+}
+
+int64_t AnswerStore::sent_count() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  std::ifstream in(fs::path(dir_) / "sent.jsonl");
+  int64_t n = 0;
+  for (std::string line; std::getline(in, line);) n += !line.empty();
+  return n;
+}
+
 void AnswerStore::record_failure(const nlohmann::json& failure) {
   std::lock_guard<std::mutex> lock(mutex_);
   std::ofstream out(fs::path(dir_) / "failures.jsonl", std::ios::app);
   out << failure.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
+}
+
+std::string default_store_dir() {
+  const char* xdg = std::getenv("XDG_CACHE_HOME");
+  if (xdg && fs::path(xdg).is_absolute()) return (fs::path(xdg) / "erlvlm" / "answers").string();
+  const char* home = std::getenv("HOME");
+  if (home && fs::path(home).is_absolute()) return (fs::path(home) / ".cache" / "erlvlm" / "answers").string();
+  throw Error("no folder for the answer store: set XDG_CACHE_HOME or HOME, or give teacher.cache_dir "
+              "(--cache-dir), or --no-cache");
 }
 
 std::vector<std::string> AnswerStore::keys() const {

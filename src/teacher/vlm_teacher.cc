@@ -5,6 +5,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <cstdio>
 #include <ctime>
 #include <fstream>
@@ -44,6 +45,66 @@ std::string join(const std::vector<std::string>& items, const std::string& sep) 
 double seconds_since(Clock::time_point t) {
   return std::chrono::duration<double>(Clock::now() - t).count();
 }
+
+// "0.5", "120": a setting's value as the user wrote it, for error texts.
+std::string number(double v) { return json(v).dump(); }
+
+// What logs, errors and the store keep of a text too long to keep whole.
+std::string excerpt(const std::string& text, size_t max = 2000) {
+  if (text.size() <= max) return text;
+  return text.substr(0, max) + "... [" + std::to_string(text.size()) + " bytes]";
+}
+
+// An error text from a server, made one line.
+std::string one_line(std::string text) {
+  for (auto& c : text)
+    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+  return text;
+}
+
+// Stops a client when its request is not over by the deadline: stop() shuts the socket down, so
+// the read in progress fails. The read timeout alone lets a server that trickles its answer (or
+// its headers) hold a request for ever.
+class DeadlineGuard {
+ public:
+  DeadlineGuard(httplib::Client& client, double seconds)
+      : thread_([this, &client, seconds] {
+          std::unique_lock<std::mutex> lock(mutex_);
+          if (!cv_.wait_for(lock, std::chrono::duration<double>(seconds), [this] { return done_; })) {
+            fired_ = true;
+            client.stop();
+          }
+        }) {}
+  ~DeadlineGuard() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      done_ = true;
+    }
+    cv_.notify_one();
+    thread_.join();
+  }
+  bool fired() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return fired_;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool done_ = false, fired_ = false;
+  std::thread thread_;  // declared last: it starts once the fields above exist
+};
+
+// One HTTP exchange as call_stage sees it.
+struct Exchange {
+  int status = 0;  // 0: no response (see error)
+  wire::Headers headers;  // lower-case names
+  std::string body;
+  httplib::Error error = httplib::Error::Success;
+  bool too_large = false;      // the body passed teacher.max_response_bytes: cut off
+  bool past_deadline = false;  // stopped at teacher.request_deadline_s
+  double silent_s = 0;         // on failure: time since the server last sent anything
+};
 
 // One query of the protocol, before it is asked: the stage-1 parts and the stage-2 prompt with
 // a marker where the analysis goes.
@@ -105,14 +166,19 @@ class VlmTeacher : public Teacher {
     temperature_ = c.get_double("teacher.temperature");
     max_tokens_ = static_cast<int>(c.get_int("teacher.max_output_tokens"));
     seed_ = static_cast<int>(c.get_int("teacher.seed"));
-    concurrency_ = std::max<int64_t>(1, c.get_int("teacher.concurrency"));
-    retry_.max_retries = static_cast<int>(std::max<int64_t>(0, c.get_int("teacher.max_retries")));
+    concurrency_ = static_cast<int64_t>(positive(c, "teacher.concurrency"));
+    if (c.get_int("teacher.max_retries") < 0)
+      throw Error("teacher.max_retries must be >= 0, got " + std::to_string(c.get_int("teacher.max_retries")));
+    retry_.max_retries = static_cast<int>(c.get_int("teacher.max_retries"));
     retry_.base_s = c.get_double("teacher.backoff_base_s");
     retry_.max_s = c.get_double("teacher.backoff_max_s");
     retry_.hint_jitter_s = std::min(1.0, retry_.base_s);
     retry_.max_hint_s = c.get_double("teacher.max_retry_wait_s");
-    timeout_s_ = c.get_double("teacher.timeout_s");
-    connect_timeout_s_ = c.get_double("teacher.connect_timeout_s");
+    timeout_s_ = positive(c, "teacher.timeout_s");
+    connect_timeout_s_ = positive(c, "teacher.connect_timeout_s");
+    deadline_s_ = positive(c, "teacher.request_deadline_s");
+    max_response_bytes_ = static_cast<size_t>(positive(c, "teacher.max_response_bytes"));
+    max_answer_bytes_ = static_cast<size_t>(positive(c, "teacher.max_answer_bytes"));
     ca_cert_file_ = c.get_string("teacher.ca_cert_file");
     if (!ca_cert_file_.empty() && !std::ifstream(ca_cert_file_))
       throw Error("teacher.ca_cert_file: cannot read " + ca_cert_file_);
@@ -142,6 +208,7 @@ class VlmTeacher : public Teacher {
     validate_templates();
     if (!c.get_string("teacher.cache_dir").empty())
       store_ = std::make_unique<AnswerStore>(c.get_string("teacher.cache_dir"));
+    read_store_ = c.get_bool("teacher.cache_read");
   }
 
   std::string name() const override { return kind_ + ":" + rating_model_; }
@@ -153,7 +220,10 @@ class VlmTeacher : public Teacher {
     return s;
   }
 
-  void restore_budget_used(int64_t used) override { budget_.set_used(used); }
+  // What the store recorded as sent counts too: queries paid after the run's last checkpoint.
+  void restore_budget_used(int64_t used) override {
+    budget_.set_used(std::max(used, store_ ? store_->sent_count() : int64_t{0}));
+  }
 
   std::vector<RatingAnswer> rate(const std::vector<Segment>& segments) override {
     std::vector<RatingAnswer> out(segments.size());
@@ -197,6 +267,14 @@ class VlmTeacher : public Teacher {
   }
 
  private:
+  // A setting that must be > 0 (an int or a double key).
+  static double positive(const Config& c, const std::string& key) {
+    const ConfigKey* k = c.schema().find(key);
+    double v = k && k->type == ConfigType::Int ? static_cast<double>(c.get_int(key)) : c.get_double(key);
+    if (!(v > 0)) throw Error(key + " must be greater than 0, got " + number(v));
+    return v;
+  }
+
   static std::string key_env(const Config& c) {
     std::string names = c.get_string("teacher.api_key_env");
     if (!names.empty()) return names;
@@ -328,7 +406,7 @@ class VlmTeacher : public Teacher {
 
   // The analysis text of an earlier query with the same stage 1, if the store has it.
   bool reuse_analysis(const Query& q, QueryResult& r, wire::StageReply& reply) const {
-    if (!store_) return false;
+    if (!store_ || !read_store_) return false;
     auto e = store_->get(analysis_key(q));
     if (!e || !e->contains("text")) return false;
     StageRecord rec;
@@ -418,7 +496,7 @@ class VlmTeacher : public Teacher {
       std::lock_guard<std::mutex> lock(stats_mutex_);
       ++stats_.queries;
     }
-    if (store_) {
+    if (store_ && read_store_) {
       if (auto e = store_->get(r.key)) {
         try {
           QueryResult hit = from_store(*e);
@@ -442,6 +520,7 @@ class VlmTeacher : public Teacher {
       return r;
     }
     r.counted = true;
+    if (store_) store_->record_sent(r.key);  // before the request: a kill after it still counts it
     auto finish = [&](Failure f, std::string error) {
       r.failure = f;
       r.error = std::move(error);
@@ -523,37 +602,22 @@ class VlmTeacher : public Teacher {
       httplib::Headers headers;
       for (const auto& [h, v] : wire_->auth(k >= 0 ? keys_.key(k) : "")) headers.emplace(h, v);
       std::string body = wire_->body(req, constrained).dump(-1, ' ', false, json::error_handler_t::replace);
-      auto res = w.client->Post(path.c_str(), headers, body, "application/json");
+      Exchange x = post(w, path, std::move(headers), std::move(body));
       ++rec.attempts;
       {
         std::lock_guard<std::mutex> lock(stats_mutex_);
         ++stats_.requests;
         if (attempt > 0) ++stats_.retries;
       }
-      int status = 0;
-      if (!res) {
-        reply = {};
-        auto err = res.error();
-        bool timeout = err == httplib::Error::Read || err == httplib::Error::ConnectionTimeout;
-        reply.failure = timeout ? Failure::Timeout : Failure::Transport;
-        reply.retryable = true;
-        reply.error = base_.scheme_host_port + ": " + httplib::to_string(err) +
-                      (timeout ? " (no answer within teacher.timeout_s=" + std::to_string(timeout_s_) + ")"
-                       : err == httplib::Error::Connection ? " (cannot connect: is the server running, is teacher.base_url right?)"
-                                                           : "");
+      int status = x.status;
+      if (status == 0) {
+        reply = transport_failure(x);
         w.client = make_client();  // a fresh connection after a transport failure
       } else {
-        status = res->status;
-        wire::Headers hs;
-        for (const auto& [h, v] : res->headers) {
-          std::string l = h;
-          for (auto& ch : l) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
-          hs[l] = v;
-        }
-        reply = wire_->parse(status, hs, res->body);
+        reply = wire_->parse(status, x.headers, x.body);
+        vet_answer(reply);
       }
-      reply.text = keys_.redact(reply.text);
-      reply.error = keys_.redact(reply.error);
+      reply.error = one_line(keys_.redact(reply.error));
       rec.input_tokens += reply.input_tokens;
       rec.output_tokens += reply.output_tokens;
       rec.text = reply.text;
@@ -594,6 +658,100 @@ class VlmTeacher : public Teacher {
     rec.latency_s = seconds_since(start);
     r.stages.push_back(rec);
     return reply;
+  }
+
+  // One POST, bounded: the body is read up to teacher.max_response_bytes (then the transfer is
+  // cancelled), and the whole request is stopped at teacher.request_deadline_s.
+  Exchange post(Worker& w, const std::string& path, httplib::Headers headers, std::string body) const {
+    Exchange x;
+    httplib::Request req;
+    req.method = "POST";
+    req.path = path;
+    req.headers = std::move(headers);
+    req.headers.emplace("Content-Type", "application/json");
+    req.body = std::move(body);
+    auto last_heard = Clock::now();
+    req.response_handler = [&](const httplib::Response&) {
+      last_heard = Clock::now();
+      return true;
+    };
+    req.content_receiver = [&](const char* data, size_t n, uint64_t, uint64_t) {
+      last_heard = Clock::now();
+      if (x.body.size() + n > max_response_bytes_) {
+        x.too_large = true;
+        return false;
+      }
+      x.body.append(data, n);
+      return true;
+    };
+    httplib::Result res = [&] {
+      DeadlineGuard guard(*w.client, deadline_s_);
+      httplib::Result r = w.client->send(req);
+      x.past_deadline = !r && guard.fired();
+      return r;
+    }();
+    if (!res) {
+      x.error = res.error();
+      x.silent_s = seconds_since(last_heard);
+      return x;
+    }
+    x.status = res->status;
+    for (const auto& [h, v] : res->headers) {
+      std::string l = h;
+      for (auto& ch : l) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+      x.headers[l] = v;
+    }
+    return x;
+  }
+
+  // A request that got no (whole) response. httplib reports a read timeout and a connection
+  // closed mid-response alike (Error::Read); the silence before it tells them apart.
+  wire::StageReply transport_failure(const Exchange& x) const {
+    wire::StageReply r;
+    r.retryable = true;
+    const std::string where = base_.scheme_host_port + ": ";
+    if (x.too_large) {
+      r.failure = Failure::TooLarge;
+      r.retryable = false;
+      r.error = where + "response body over teacher.max_response_bytes=" + std::to_string(max_response_bytes_) +
+                " (cut off)";
+    } else if (x.past_deadline) {
+      r.failure = Failure::Timeout;
+      r.error = where + "no complete answer within teacher.request_deadline_s=" + number(deadline_s_);
+    } else if (x.error == httplib::Error::Read && x.silent_s >= 0.9 * timeout_s_) {
+      r.failure = Failure::Timeout;
+      r.error = where + "no answer within teacher.timeout_s=" + number(timeout_s_);
+    } else if (x.error == httplib::Error::ConnectionTimeout) {
+      r.failure = Failure::Timeout;
+      r.error = where + "no connection within teacher.connect_timeout_s=" + number(connect_timeout_s_);
+    } else {
+      r.failure = Failure::Transport;
+      r.error = where + httplib::to_string(x.error) +
+                (x.error == httplib::Error::Read ? " (connection closed before the response was complete)"
+                 : x.error == httplib::Error::Connection
+                     ? " (cannot connect: is the server running, is teacher.base_url right?)"
+                     : "");
+    }
+    return r;
+  }
+
+  // An answer is never edited: one too long to use, or one that holds an API key (a proxy
+  // echoing it), becomes a failure, and only then is its text cut and redacted for the logs.
+  void vet_answer(wire::StageReply& reply) const {
+    if (reply.failure == Failure::None) {
+      if (reply.text.size() > max_answer_bytes_) {
+        reply.failure = Failure::TooLarge;
+        reply.error = "answer of " + std::to_string(reply.text.size()) +
+                      " bytes, over teacher.max_answer_bytes=" + std::to_string(max_answer_bytes_);
+      } else if (keys_.appears_in(reply.text)) {
+        reply.failure = Failure::Malformed;
+        reply.error = "the answer holds the API key (a proxy echoing it?); not used";
+      } else {
+        return;
+      }
+      reply.retryable = false;
+    }
+    reply.text = excerpt(keys_.redact(reply.text));
   }
 
   std::unique_ptr<httplib::Client> make_client() const {
@@ -656,7 +814,8 @@ class VlmTeacher : public Teacher {
   int analysis_thinking_ = -1, rating_thinking_ = -1;
   int64_t concurrency_ = 1;
   RetryPolicy retry_;
-  double timeout_s_ = 120, connect_timeout_s_ = 10;
+  double timeout_s_ = 120, connect_timeout_s_ = 10, deadline_s_ = 600;
+  size_t max_response_bytes_ = 8 << 20, max_answer_bytes_ = 128 << 10;
   std::string ca_cert_file_;
   int parse_retries_ = 1;
   bool auto_constraint_ = true;
@@ -671,6 +830,7 @@ class VlmTeacher : public Teacher {
   RateLimiter limiter_;
   Budget budget_;
   std::unique_ptr<AnswerStore> store_;
+  bool read_store_ = true;  // false: every query is asked again (its answer is still stored)
   mutable std::mutex stats_mutex_;
   TeacherStats stats_;
   std::mutex run_mutex_;

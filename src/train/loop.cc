@@ -19,6 +19,7 @@
 #include "erlvlm/core/progress.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
+#include "erlvlm/reward/archive_file.h"
 #include "erlvlm/reward/config.h"
 #include "erlvlm/reward/dataset.h"
 #include "erlvlm/reward/ensemble.h"
@@ -27,6 +28,7 @@
 #include "erlvlm/rl/sac.h"
 #include "erlvlm/teacher/teacher.h"
 #include "erlvlm/train/frame_store.h"
+#include "erlvlm/train/run_dir.h"
 #include "erlvlm/train/train.h"
 
 namespace erlvlm::train {
@@ -35,6 +37,21 @@ using json = nlohmann::json;
 
 namespace {
 
+enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward };
+Method method_from(const std::string& name) {
+  if (name == "rl-vlm-f") return Method::RlVlmF;
+  if (name == "env-reward") return Method::EnvReward;
+  if (name == "rbrl") return Method::Rbrl;
+  if (name == "erl-vlm") return Method::ErlVlm;
+  throw Error("internal: method " + name + " passed the schema");
+}
+
+// The run's random streams, each from its own seed derived from the run's `seed`. The numbers
+// are the ones earlier versions used, so a run's streams (and results) stay as they were.
+enum class Stream : uint64_t { SeedActions = 1, SegmentSampling = 2, Agent = 3, RewardInit = 4, RewardFit = 5 };
+uint64_t derive_seed(uint64_t seed, Stream stream) { return seed * 7 + static_cast<uint64_t>(stream); }
+// Each feedback session's fit and synthetic teacher step their seed by these (as before, too).
+constexpr uint64_t kSessionFitSeedStride = 104729, kSessionTeacherSeedStride = 7919;
 constexpr uint64_t kEpisodeSeedStride = 1000003;
 constexpr uint64_t kEvalSeedOffset = 500000;
 // Learned rewards of new steps are computed this many frames at a time (and at each episode's
@@ -88,42 +105,6 @@ Image chw_to_image(const uint8_t* chw, int64_t size) {
   return img;
 }
 
-void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& overflow) {
-  if (!fs::exists(path)) return;
-  std::ifstream in(path);
-  std::string line, kept, extra;
-  int64_t n = 0;
-  while (std::getline(in, line)) {
-    if (n < keep_lines)
-      kept += line + "\n";
-    else
-      extra += line + "\n";
-    ++n;
-  }
-  if (!extra.empty() && !overflow.empty()) {
-    std::ofstream o(overflow, std::ios::app);
-    o << extra;
-  }
-  write_file_atomic(path.string(), kept);
-}
-
-// A resumed run's CSV written by an earlier version, whose columns are the first of `header`'s
-// (columns are only ever added at the end): its header replaced and its rows given empty cells
-// for the new columns, so that the rows this version appends line up. Other headers: an error,
-// as appending would mix up the columns.
-void upgrade_csv_header(const fs::path& path, const std::string& header) {
-  std::ifstream in(path);
-  std::string first;
-  if (!std::getline(in, first) || first + "\n" == header) return;
-  const std::string wanted = header.substr(0, header.size() - 1);  // without its newline
-  if (wanted.compare(0, first.size() + 1, first + ",") != 0)
-    throw Error("cannot resume: " + path.string() + " has other columns than this version writes (" + first + ")");
-  const std::string pad(std::count(wanted.begin() + static_cast<std::ptrdiff_t>(first.size()), wanted.end(), ','), ',');
-  std::string text = header, line;
-  while (std::getline(in, line)) text += line + pad + "\n";
-  write_file_atomic(path.string(), text);
-}
-
 // A CSV cell: 6 significant digits, empty for NaN.
 std::string csv_number(double v) {
   if (std::isnan(v)) return std::string();
@@ -138,13 +119,6 @@ void timed(double& seconds, F&& f) {
   const auto t0 = std::chrono::steady_clock::now();
   f();
   seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-void append_text(const fs::path& path, const std::string& text) {
-  std::ofstream o(path, std::ios::app | std::ios::binary);
-  o << text;
-  o.flush();
-  if (!o) throw Error("cannot write " + path.string());
 }
 
 std::string optimizer_bytes(torch::optim::Optimizer& opt) {
@@ -214,7 +188,7 @@ struct StepStore {
 
 class Loop {
  public:
-  Loop(const Config& config, const TrainOptions& options);
+  Loop(const Config& config, const TrainOptions& options, RunDir run);
   TrainResult run();
   // For evaluate_run: load the checkpoint only.
   void load_for_eval();
@@ -223,8 +197,8 @@ class Loop {
   void write_expert_curve(const fs::path& path);
 
  private:
-  bool learned() const { return method_ != "env-reward"; }
-  bool preferences() const { return method_ == "rl-vlm-f"; }
+  bool learned() const { return method_ != Method::EnvReward; }
+  bool preferences() const { return method_ == Method::RlVlmF; }
   void frame_of(int64_t slot, uint8_t* chw);
   void render_slot(int64_t slot, uint8_t* chw);  // from the stored simulator state
   // Keeps a step's frame (raw or compressed, as configured); the first one this process keeps
@@ -246,6 +220,11 @@ class Loop {
   // Counts a teacher's answer against the budget; false for a failure (never rated).
   template <typename Answer>
   bool count_answer(const Answer& a);
+  // Warns when a session's answers all failed; after max_empty_sessions such sessions in a row,
+  // throws (a run learning from nothing would spend its whole schedule for no result).
+  template <typename Answer>
+  void check_usable_answers(const std::vector<Answer>& answers);
+  int64_t empty_sessions_ = 0;  // feedback sessions in a row without a usable answer
   // Writes a segment's frames as images/<row>_<tag><h>.png and into dest[row]; the paths.
   json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
   int64_t fit_reward();  // the passes it ran (0: nothing to learn from yet)
@@ -254,9 +233,13 @@ class Loop {
   void feedback_round();
   std::string answer_counts_text() const;
   void write_metrics_row(const EvalResult& eval);
+  double last_evaluated_success() const;  // metrics.csv's last eval_success (NaN: none yet)
   void save_checkpoint();
+  void write_checkpoint(const fs::path& tmp);  // into tmp, then swapped in as checkpoints/latest
   void load_checkpoint(const fs::path& dir);
-  void start_fresh_run_dir();
+  // The files a run starts with (config.yaml first: it marks the folder as a run). `replace`:
+  // all of them; else only those missing (a run killed while starting them).
+  void write_start_files(bool replace);
   void check_resume_config();
   std::unique_ptr<teacher::Teacher> session_teacher();
   std::string metrics_header() const;
@@ -264,8 +247,8 @@ class Loop {
 
   Config config_;
   TrainOptions options_;
-  fs::path dir_;
-  std::string method_;
+  RunDir run_;
+  Method method_;
   int64_t image_size_, H_, capacity_, state_dim_ = 0, num_classes_;
   bool store_frames_;
   std::unique_ptr<CompressedFrames> packed_frames_;  // compress_frames: the frames, instead of store_.frames
@@ -314,22 +297,25 @@ class Loop {
   int64_t start_step_ = 0;
 };
 
-Loop::Loop(const Config& config, const TrainOptions& options)
-    : config_(config), options_(options), dir_(options.run_dir) {
-  method_ = config_.get_string("method");
+Loop::Loop(const Config& config, const TrainOptions& options, RunDir run)
+    : config_(config), options_(options), run_(std::move(run)) {
+  method_ = method_from(config_.get_string("method"));
   image_size_ = config_.get_int("image_size");
   H_ = config_.get_int("segment");
   capacity_ = config_.get_int("replay_capacity") > 0 ? config_.get_int("replay_capacity")
                                                      : config_.get_int("num_train_steps");
-  if (fs::exists(dir_ / "run.json") && options_.resume) {
+  if (options_.resume && run_.has_checkpoint() && fs::exists(run_.run_info())) {
     // A resumed run keeps its buffer's size (num_train_steps may have been extended).
-    capacity_ = json::parse(read_file((dir_ / "run.json").string())).at("replay_capacity").get<int64_t>();
+    const json info = read_json_file(run_.run_info().string());
+    if (!info.contains("replay_capacity") || !info["replay_capacity"].is_number_integer())
+      throw Error(run_.run_info().string() + ": no replay_capacity");
+    capacity_ = info["replay_capacity"].get<int64_t>();
   }
   store_frames_ = config_.get_bool("store_frames") && learned();
   seed_ = static_cast<uint64_t>(config_.get_int("seed"));
   num_classes_ = config_.get_int("num_ratings");
   class_counts_.assign(preferences() ? 3 : num_classes_, 0);
-  use_compute_threads(static_cast<int>(config_.get_int("threads")));
+  use_compute_threads(reward::compute_threads_from(config_));
 
   env_ = env::make_env(config_);
   eval_env_ = env::make_env(config_);
@@ -339,13 +325,13 @@ Loop::Loop(const Config& config, const TrainOptions& options)
   const int64_t obs_dim = static_cast<int64_t>(env_->observation_space().size());
   const int64_t act_dim = static_cast<int64_t>(env_->action_space().size());
 
-  action_rng_.seed(seed_ * 7 + 1);
-  sample_rng_.seed(seed_ * 7 + 2);
+  action_rng_.seed(derive_seed(seed_, Stream::SeedActions));
+  sample_rng_.seed(derive_seed(seed_, Stream::SegmentSampling));
   buffer_ = std::make_unique<rl::ReplayBuffer>(capacity_, obs_dim, act_dim);
-  agent_ = std::make_unique<rl::SacAgent>(obs_dim, act_dim, sac_settings_from(config_), seed_ * 7 + 3);
+  agent_ = std::make_unique<rl::SacAgent>(obs_dim, act_dim, sac_settings_from(config_), derive_seed(seed_, Stream::Agent));
   if (learned()) {
     reward::NetSpec spec = reward::net_spec_from(config_);
-    ensemble_ = std::make_unique<reward::RewardEnsemble>(spec, seed_ * 7 + 4);
+    ensemble_ = std::make_unique<reward::RewardEnsemble>(spec, derive_seed(seed_, Stream::RewardInit));
     ensemble_->set_inference_bf16(config_.get_string("reward_infer_precision") == "bf16");
     const int64_t budget = std::max<int64_t>(1, config_.get_int("max_feedback"));
     rated_frames_ = torch::zeros({budget, H_, 3, image_size_, image_size_}, torch::kUInt8);
@@ -366,7 +352,7 @@ Loop::Loop(const Config& config, const TrainOptions& options)
 
   if (learned()) {
     Config tc = config_;
-    tc.set("teacher.cache_dir", (dir_ / "answers").string(), "run directory");
+    tc.set("teacher.cache_dir", (run_.answers()).string(), "run directory");
     if (tc.get_string("teacher.kind") != "synthetic") vlm_teacher_ = teacher::make_teacher(tc);
     Config gt = config_;
     gt.set("teacher.kind", "synthetic", "ground truth");
@@ -381,7 +367,7 @@ std::unique_ptr<teacher::Teacher> Loop::session_teacher() {
   // The synthetic teacher's noise stream is seeded per session, so a resumed run hears the same
   // answers as an uninterrupted one.
   Config tc = config_;
-  tc.set("teacher.seed", std::to_string(config_.get_int("teacher.seed") + sessions_ * 7919), "session");
+  tc.set("teacher.seed", std::to_string(config_.get_int("teacher.seed") + sessions_ * kSessionTeacherSeedStride), "session");
   return teacher::make_teacher(tc);
 }
 
@@ -493,7 +479,7 @@ json Loop::keep_segment(const teacher::Segment& seg, int64_t row, const std::str
     char name[64];
     std::snprintf(name, sizeof name, "images/%06lld_%s%02lld.png", static_cast<long long>(row), tag.c_str(),
                   static_cast<long long>(h));
-    save_png((dir_ / name).string(), seg.frames[h]);
+    save_png((run_.root() / name).string(), seg.frames[h]);
     paths.push_back(name);
     image_to_chw(seg.frames[h], image_size_, dest.data_ptr<uint8_t>() + (row * H_ + h) * frame_bytes);
   }
@@ -532,8 +518,9 @@ void Loop::rating_session() {
     ++class_counts_[*a.rating];
   }
   // Persist before fitting: a crash after this point loses no rating.
-  append_text(dir_ / "ratings.jsonl", lines);
+  append_text(run_.ratings(), lines);
   ++sessions_;
+  check_usable_answers(answers);
 }
 
 void Loop::preference_session() {
@@ -572,15 +559,38 @@ void Loop::preference_session() {
     rated_labels_.push_back(*a.preference);
     ++class_counts_[*a.preference < 0 ? 2 : *a.preference];
   }
-  append_text(dir_ / "preferences.jsonl", lines);
+  append_text(run_.preferences(), lines);
   ++sessions_;
+  check_usable_answers(answers);
+}
+
+template <typename Answer>
+void Loop::check_usable_answers(const std::vector<Answer>& answers) {
+  std::map<std::string, int64_t> failed;
+  for (const auto& a : answers)
+    if (!a.ok()) ++failed[teacher::failure_name(a.failure)];
+  int64_t total = 0;
+  std::string kinds;
+  for (const auto& [name, n] : failed) total += n, kinds += (kinds.empty() ? "" : ", ") + name + " x" + std::to_string(n);
+  if (answers.empty() || total < static_cast<int64_t>(answers.size())) {
+    empty_sessions_ = 0;
+    return;
+  }
+  ++empty_sessions_;
+  const std::string what = "the feedback session at step " + std::to_string(step_) + " got no usable answer (" +
+                           std::to_string(answers.size()) + " queries failed: " + kinds + ")";
+  const int64_t limit = config_.get_int("max_empty_sessions");
+  if (limit > 0 && empty_sessions_ >= limit)
+    throw Error(what + ", the " + std::to_string(empty_sessions_) + "th in a row: stopping (max_empty_sessions=" +
+                std::to_string(limit) + "); fix the teacher, then resume with --resume " + run_.root().string());
+  std::fprintf(stderr, "\nerlvlm: warning: %s; the reward learns nothing from it\n", what.c_str());
 }
 
 int64_t Loop::fit_reward() {
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
   if (m == 0) return 0;
   reward::FitSettings fs_ = reward::fit_settings_from(config_);
-  fs_.seed = seed_ * 7 + 5 + static_cast<uint64_t>(sessions_) * 104729;
+  fs_.seed = derive_seed(seed_, Stream::RewardFit) + static_cast<uint64_t>(sessions_) * kSessionFitSeedStride;
   reward::RewardTrainer trainer(*ensemble_, fs_);
   optimizer_from_bytes(trainer.optimizer(), reward_opt_);
   int64_t passes = 0;
@@ -757,7 +767,7 @@ void Loop::feedback_round() {
                     std::to_string(passes) + "," + csv_number(phase_s_.fit - before.fit) + "," +
                     std::to_string(buffer_->size()) + "," + csv_number(phase_s_.relabel - before.relabel) + "," +
                     csv_number(phase_s_.session - before.session) + "," + csv_number(reward_acc_) + "\n";
-  append_text(dir_ / "sessions.csv", row);
+  append_text(run_.sessions(), row);
   ++session_rows_;
 }
 
@@ -793,16 +803,45 @@ void Loop::write_metrics_row(const EvalResult& ev) {
   const auto mean = [&](double sum) { return num(sac_row_.updates ? sum / nu : NAN); };
   row += "," + std::to_string(sac_row_.updates) + "," + mean(sac_row_.critic_loss) + "," + mean(sac_row_.actor_loss) +
          "," + mean(sac_row_.entropy) + "," + num(agent_->alpha()) + "," + mean(sac_row_.batch_reward) + "\n";
-  append_text(dir_ / "metrics.csv", row);
+  append_text(run_.metrics(), row);
   ++metric_rows_;
   row_episodes_ = row_successes_ = 0;
   row_learned_ = row_true_ = 0;
   sac_row_ = {};
 }
 
+double Loop::last_evaluated_success() const {
+  std::ifstream in(run_.metrics());
+  std::string line;
+  if (!std::getline(in, line)) return NAN;
+  std::vector<std::string> columns;
+  std::stringstream header(line);
+  for (std::string c; std::getline(header, c, ',');) columns.push_back(c);
+  const auto col = std::find(columns.begin(), columns.end(), "eval_success") - columns.begin();
+  double last = NAN;
+  while (std::getline(in, line)) {
+    std::stringstream row(line);
+    std::string cell;
+    for (std::ptrdiff_t i = 0; i <= col && std::getline(row, cell, ','); ++i) {
+    }
+    if (!cell.empty()) last = std::strtod(cell.c_str(), nullptr);
+  }
+  return last;
+}
+
 void Loop::save_checkpoint() {
-  fs::path ckdir = dir_ / "checkpoints";
-  fs::path tmp = ckdir / ".tmp", latest = ckdir / "latest", old = ckdir / ".old";
+  const fs::path tmp = run_.checkpoints() / ".tmp";
+  try {
+    write_checkpoint(tmp);
+  } catch (...) {  // a full disk: the last complete checkpoint stays, the partial one goes
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+}
+
+void Loop::write_checkpoint(const fs::path& tmp) {
+  const fs::path latest = run_.checkpoints() / "latest", old = run_.checkpoints() / ".old";
   fs::remove_all(tmp);
   fs::create_directories(tmp);
   torch::serialize::OutputArchive a;
@@ -823,7 +862,7 @@ void Loop::save_checkpoint() {
     write_file_atomic((tmp / "reward_opt.bin").string(), reward_opt_);
   }
   a.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
-  a.save_to((tmp / "state.pt").string());
+  reward::save_archive_file(a, (tmp / "state.pt").string());
   json j;
   j["step"] = step_;
   j["episode"] = episode_;
@@ -858,9 +897,9 @@ void Loop::save_checkpoint() {
 }
 
 void Loop::load_checkpoint(const fs::path& dir) {
-  json j = json::parse(read_file((dir / "state.json").string()));
+  const json j = read_json_file((dir / "state.json").string(), kMaxRatingsFileBytes);
   torch::serialize::InputArchive a;
-  a.load_from((dir / "state.pt").string());
+  reward::load_archive_file(a, (dir / "state.pt").string());
   {
     torch::serialize::InputArchive ag, buf, st;
     a.read("agent", ag);
@@ -884,7 +923,7 @@ void Loop::load_checkpoint(const fs::path& dir) {
   // A resume may raise max_feedback (the dataset is allocated at the new budget), or lower it
   // to no fewer answers than the dataset already holds.
   if (learned() && m > rated_frames_.size(0))
-    throw Error("cannot resume " + dir_.string() + ": its dataset holds " + std::to_string(m) +
+    throw Error("cannot resume " + run_.root().string() + ": its dataset holds " + std::to_string(m) +
                 " answers, more than max_feedback=" + std::to_string(config_.get_int("max_feedback")));
   if (learned()) {
     torch::Tensor f;
@@ -941,29 +980,29 @@ void Loop::load_checkpoint(const fs::path& dir) {
   rng_from_text(action_rng_, j["action_rng"]);
   rng_from_text(sample_rng_, j["sample_rng"]);
   rng_from_text(agent_->rng(), j["agent_rng"]);
-  if (vlm_teacher_) vlm_teacher_->restore_budget_used(budget_used_);
 }
 
-void Loop::start_fresh_run_dir() {
-  if (fs::exists(dir_ / "config.yaml") || fs::exists(dir_ / "checkpoints"))
-    throw Error(dir_.string() + " already holds a run; resume it with --resume " + dir_.string() +
-                " or choose another --run-dir");
-  fs::create_directories(dir_ / "images");
-  config_.save((dir_ / "config.yaml").string());
-  reward::DatasetInfo info;
-  info.num_ratings = num_classes_;
-  info.rating_labels = teacher::resolve_labels(config_);
-  info.task_description = config_.get_string("task_description");
-  reward::write_dataset_info(dir_.string(), info);
-  write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
-  if (learned()) write_file_atomic((dir_ / "sessions.csv").string(), sessions_header());
-  write_file_atomic((dir_ / "ratings.jsonl").string(), "");
-  if (preferences()) write_file_atomic((dir_ / "preferences.jsonl").string(), "");
+void Loop::write_start_files(bool replace) {
+  const auto missing = [&](const fs::path& p) { return replace || !fs::exists(p); };
+  config_.save(run_.config().string());
+  fs::create_directories(run_.images());
+  if (missing(run_.root() / "dataset.yaml")) {
+    reward::DatasetInfo info;
+    info.num_ratings = num_classes_;
+    info.rating_labels = teacher::resolve_labels(config_);
+    info.task_description = config_.get_string("task_description");
+    reward::write_dataset_info(run_.root().string(), info);
+  }
+  if (missing(run_.metrics())) write_file_atomic(run_.metrics().string(), metrics_header());
+  if (learned() && missing(run_.sessions())) write_file_atomic(run_.sessions().string(), sessions_header());
+  if (missing(run_.ratings())) write_file_atomic(run_.ratings().string(), "");
+  if (preferences() && missing(run_.preferences())) write_file_atomic(run_.preferences().string(), "");
+  if (!missing(run_.run_info())) return;
   const int64_t frame_bytes = store_frames_ ? 3 * image_size_ * image_size_ : 0;
   json run{{"task", config_.get_string("task")},
            {"init", config_.get_string("init")},
            {"camera", config_.get_string("camera").empty() ? config_.get_string("task") + "-v2" : config_.get_string("camera")},
-           {"method", method_},
+           {"method", config_.get_string("method")},
            {"seed", seed_},
            {"task_description", config_.get_string("task_description")},
            {"rating_labels", teacher::resolve_labels(config_)},
@@ -976,46 +1015,45 @@ void Loop::start_fresh_run_dir() {
              {"frame_kept_as", !store_frames_ ? "re-rendered from sim_state" : packed_frames_ ? "zstd against the first frame" : "raw"},
              {"sim_state", state_dim_ * 8},
              {"step_info", 8 + 8 + 8 + 1 + 8}}}};
-  write_file_atomic((dir_ / "run.json").string(), run.dump(2) + "\n");
+  write_file_atomic((run_.run_info()).string(), run.dump(2) + "\n");
 }
 
 void Loop::check_resume_config() {
-  Config saved = load_run_config(dir_.string());
+  Config saved = load_run_config(run_.root().string());
   for (const auto& k : config_.schema().keys()) {
     if (resume_may_change(k.key)) continue;
     std::string a = value_text(saved, k), b = value_text(config_, k);
     if (a != b)
-      throw Error("cannot resume " + dir_.string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
+      throw Error("cannot resume " + run_.root().string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
                   "=" + b + " (only schedule length, query budget, evaluation, threads, the reward inference's precision and teacher "
                   "connection settings may change)");
   }
 }
 
 TrainResult Loop::run() {
-  fs::path latest = dir_ / "checkpoints" / "latest";
-  if (options_.resume) {
-    if (!fs::exists(dir_ / "config.yaml")) throw Error(dir_.string() + " holds no run (no config.yaml) to resume");
+  if (options_.resume && run_.has_checkpoint()) {
     check_resume_config();
-    if (!fs::exists(latest) && fs::exists(dir_ / "checkpoints" / ".old")) latest = dir_ / "checkpoints" / ".old";
-    if (fs::exists(latest)) {
-      load_checkpoint(latest);
-    }
+    load_checkpoint(run_.latest_checkpoint());
     // Rows and ratings written after the checkpoint are produced again (the same, from the
     // restored streams and the answer store); keep the files consistent with the checkpoint.
-    truncate_lines(dir_ / "metrics.csv", metric_rows_ + 1, {});
-    upgrade_csv_header(dir_ / "metrics.csv", metrics_header());
-    const char* file = preferences() ? "preferences.jsonl" : "ratings.jsonl";
-    truncate_lines(dir_ / file, static_cast<int64_t>(rated_labels_.size()), dir_ / "after_checkpoint.jsonl");
-    if (!fs::exists(dir_ / "metrics.csv")) write_file_atomic((dir_ / "metrics.csv").string(), metrics_header());
-    if (learned()) {
-      truncate_lines(dir_ / "sessions.csv", session_rows_ + 1, {});
-      if (!fs::exists(dir_ / "sessions.csv")) write_file_atomic((dir_ / "sessions.csv").string(), sessions_header());
-    }
-    // The config may differ in a whitelisted key (e.g. num_train_steps): record the new one.
-    config_.save((dir_ / "config.yaml").string());
+    truncate_lines(run_.metrics(), metric_rows_ + 1, {});
+    upgrade_csv_header(run_.metrics(), metrics_header());
+    truncate_lines(preferences() ? run_.preferences() : run_.ratings(), static_cast<int64_t>(rated_labels_.size()),
+                   run_.after_checkpoint());
+    if (learned()) truncate_lines(run_.sessions(), session_rows_ + 1, {});
+    // The config may differ in a key a resume may change (e.g. num_train_steps): record the new one.
+    write_start_files(false);
   } else {
-    start_fresh_run_dir();
+    // A new run, or one stopped before its first checkpoint: nothing of it counts yet, so it
+    // starts again with the config given (a resume may correct a value that never ran).
+    if (options_.resume) {
+      truncate_lines(preferences() ? run_.preferences() : run_.ratings(), 0, run_.after_checkpoint());
+      std::error_code ec;
+      fs::remove_all(run_.checkpoints() / ".tmp", ec);
+    }
+    write_start_files(true);
   }
+  if (options_.resume && vlm_teacher_) vlm_teacher_->restore_budget_used(budget_used_);
   // Config-derived settings again (a resume may have changed num_train_steps).
   const int64_t total = config_.get_int("num_train_steps");
   const int64_t seed_steps = config_.get_int("num_seed_steps");
@@ -1038,7 +1076,7 @@ TrainResult Loop::run() {
   start_ = std::chrono::steady_clock::now();
   start_step_ = step_;
   Progress progress("train", total, options_.show_progress && config_.get_bool("progress"), step_);
-  double last_success = NAN;
+  double last_success = last_evaluated_success();  // a resumed run that is already done evaluates nothing
   bool episode_open = false;
   double ep_learned = 0, ep_true = 0, p_start = NAN;
   bool ep_success = false;
@@ -1072,6 +1110,8 @@ TrainResult Loop::run() {
     const bool feedback_now = step_ == first_feedback || (step_ > first_feedback && learned() &&
                                                           (step_ - first_feedback) % K == 0 && queries_spent_ < max_feedback);
     if (feedback_now && learned()) ep_learned += reward_pending_steps();
+    // Before an episode ends, a short run may hold no rewarded step for SAC to sample yet.
+    if (step_ > seed_steps && learned() && buffer_->pending() == buffer_->size()) ep_learned += reward_pending_steps();
     if (step_ == first_feedback) {
       feedback_round();
       reset_critic();
@@ -1151,7 +1191,7 @@ TrainResult Loop::run() {
   if (learned()) ep_learned += reward_pending_steps();
   if (episode_open) save_checkpoint();  // a run whose length is not a whole number of episodes
   progress.finish();
-  write_expert_curve(dir_ / "expert_reward.csv");
+  write_expert_curve(run_.expert_reward());
   TrainResult res;
   res.steps = step_;
   res.final_success = last_success;
@@ -1162,10 +1202,8 @@ TrainResult Loop::run() {
 }
 
 void Loop::load_for_eval() {
-  fs::path latest = dir_ / "checkpoints" / "latest";
-  if (!fs::exists(latest) && fs::exists(dir_ / "checkpoints" / ".old")) latest = dir_ / "checkpoints" / ".old";
-  if (!fs::exists(latest / "state.json")) throw Error(dir_.string() + " has no checkpoint (checkpoints/latest) yet");
-  load_checkpoint(latest);
+  if (!run_.has_checkpoint()) throw Error(run_.root().string() + " has no checkpoint (checkpoints/latest) yet");
+  load_checkpoint(run_.latest_checkpoint());
 }
 
 }  // namespace
@@ -1178,14 +1216,10 @@ Config load_run_config(const std::string& run_dir) {
 
 TrainResult run_training(const Config& config, const TrainOptions& options) {
   if (options.run_dir.empty()) throw Error("no run directory given");
-  const fs::path dir(options.run_dir);
-  // Checked before anything is built (a VLM teacher creates its answer store folder).
-  if (!options.resume && (fs::exists(dir / "config.yaml") || fs::exists(dir / "checkpoints")))
-    throw Error(options.run_dir + " already holds a run; resume it with --resume " + options.run_dir +
-                " or choose another --run-dir");
-  if (options.resume && !fs::exists(dir / "config.yaml"))
-    throw Error(options.run_dir + " holds no run (no config.yaml) to resume");
-  Loop loop(config, options);
+  // Taken and locked before anything is built (a VLM teacher creates its answer store in it); a
+  // new run's folder that building the loop left without a file is removed again.
+  RunDir run = options.resume ? RunDir::resume(options.run_dir) : RunDir::create(options.run_dir);
+  Loop loop(config, options, std::move(run));
   return loop.run();
 }
 
@@ -1198,12 +1232,12 @@ EvalResult evaluate_run(const std::string& run_dir, const EvalOptions& options) 
   TrainOptions o;
   o.run_dir = run_dir;
   o.resume = true;  // the run's own buffer size
-  Loop loop(c, o);
+  Loop loop(c, o, RunDir::unlocked(run_dir));
   loop.load_for_eval();
   auto r = loop.evaluate(options.episodes, options.record_dir, options.show_progress);
   r.reward_precision = c.get_string("reward_infer_precision");
   r.run_reward_precision = made_with;
-  loop.write_expert_curve(fs::path(run_dir) / "expert_reward.csv");
+  loop.write_expert_curve(RunDir::unlocked(run_dir).expert_reward());
   return r;
 }
 

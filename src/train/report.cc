@@ -11,6 +11,7 @@
 #include <sstream>
 
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/gnuplot.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/train/train.h"
 
@@ -74,10 +75,27 @@ std::string num(double v) {
   return s.str();
 }
 
-std::string quoted(std::string s) {
-  for (auto& c : s)
-    if (c == '"' || c == '\\') c = '_';
-  return "\"" + s + "\"";
+// A run's name as part of a file name: run directories may be named anything.
+std::string file_stem(const std::string& name) {
+  std::string out = name;
+  for (auto& c : out)
+    if (!std::isalnum(static_cast<unsigned char>(c)) && c != '-' && c != '_' && c != '.') c = '_';
+  return out;
+}
+
+// run.json, checked for the fields the report reads; {} when the run has none.
+nlohmann::json read_run_info(const fs::path& path) {
+  if (!fs::exists(path)) return nlohmann::json::object();
+  const nlohmann::json info = read_json_file(path.string());
+  if (!info.is_object()) throw Error(path.string() + ": expected a JSON object");
+  for (const char* key : {"task", "method"})
+    if (info.contains(key) && !info[key].is_string()) throw Error(path.string() + ": \"" + key + "\" must be a string");
+  if (info.contains("rating_labels")) {
+    const auto& labels = info["rating_labels"];
+    if (!labels.is_array() || !std::all_of(labels.begin(), labels.end(), [](const auto& l) { return l.is_string(); }))
+      throw Error(path.string() + ": \"rating_labels\" must be a list of strings");
+  }
+  return info;
 }
 
 }  // namespace
@@ -85,7 +103,7 @@ std::string quoted(std::string s) {
 std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, const std::string& out_dir) {
   if (run_dirs.empty()) throw Error("report: no run directories given");
   struct Run {
-    std::string name;
+    std::string name, stem;  // stem: the name as it may appear in a file name
     fs::path dir;
     Table metrics;
     nlohmann::json info;
@@ -100,7 +118,13 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     r.metrics = read_csv(r.dir / "metrics.csv");
     if (r.metrics.col("step") < 0 || r.metrics.col("eval_success") < 0)
       throw Error((r.dir / "metrics.csv").string() + " lacks the step / eval_success columns");
-    if (fs::exists(r.dir / "run.json")) r.info = nlohmann::json::parse(read_file((r.dir / "run.json").string()));
+    bool evaluated = false;
+    for (const auto& row : r.metrics.rows) evaluated = evaluated || !std::isnan(row[r.metrics.col("eval_success")]);
+    if (!evaluated) throw Error((r.dir / "metrics.csv").string() + " has no evaluation yet: nothing to draw");
+    r.info = read_run_info(r.dir / "run.json");
+    r.stem = file_stem(r.name);
+    for (const auto& earlier : runs)
+      if (earlier.stem == r.stem) r.stem += "_" + std::to_string(runs.size());
     runs.push_back(std::move(r));
   }
   fs::create_directories(out_dir);
@@ -143,7 +167,7 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     std::string summary =
         "group,runs,final_success_mean,final_success_sd,last3_success_mean,peak_mean_success,peak_step,"
         "first_step_mean_ge_0.8\n";
-    std::vector<fs::path> bands;
+    std::vector<std::string> bands;
     for (size_t gi = 0; gi < groups.size(); ++gi) {
       const auto& rs = members[groups[gi]];
       std::map<double, std::vector<double>> by_step;
@@ -167,12 +191,13 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
         if (std::isnan(peak) || mean > peak) peak = mean, peak_step = step;  // a run may learn, then lose it
         band += num(step) + " " + num(mean) + " " + num(std::max(0.0, mean - sd)) + " " + num(std::min(1.0, mean + sd)) + "\n";
       }
-      fs::path path = out / (groups.size() == 1 ? std::string("success_mean.dat") : "success_mean_" + std::to_string(gi) + ".dat");
-      write_file_atomic(path.string(), band);
-      bands.push_back(path);
+      const std::string band_file =
+          groups.size() == 1 ? std::string("success_mean.dat") : "success_mean_" + std::to_string(gi) + ".dat";
+      write_file_atomic((out / band_file).string(), band);
+      bands.push_back(band_file);
       if (finals.empty()) continue;
       auto [fm, fsd] = mean_sd(finals);
-      std::string name = groups[gi];
+      std::string name = groups[gi];  // summary.csv is CSV: a comma in a name would add a column
       for (auto& c : name) if (c == ',') c = ';';
       summary += name + "," + std::to_string(rs.size()) + "," + num(fm) + "," + num(fsd) + "," +
                  num(mean_sd(last3).first) + "," + num(peak) + "," + num(peak_step) + "," +
@@ -181,26 +206,26 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     write_file_atomic((out / "summary.csv").string(), summary);
     files.push_back((out / "summary.csv").string());
     const bool grouped = groups.size() > 1;
-    gp += "set output " + quoted((out / "success_rate.png").string()) +
-          "\nset title 'Evaluation success rate (deterministic policy)'\nset xlabel 'env steps'\n"
-          "set ylabel 'success rate'\nset yrange [-0.02:1.02]\n" + (grouped ? "set key below\n" : "") + "plot ";
+    gp += std::string("set output 'success_rate.png'\n"
+                      "set title 'Evaluation success rate (deterministic policy)'\nset xlabel 'env steps'\n"
+                      "set ylabel 'success rate'\nset yrange [-0.02:1.02]\n") + (grouped ? "set key below\n" : "") + "plot ";
     std::vector<std::string> parts;
     for (size_t gi = 0; gi < groups.size(); ++gi) {
       if (members[groups[gi]].size() < 2 && !grouped) continue;
       const std::string colour = " lc " + std::to_string(gi + 1);
       const std::string title = grouped ? groups[gi] : std::string("mean");
-      parts.push_back(quoted(bands[gi].string()) + " using 1:3:4 with filledcurves fillstyle transparent solid 0.15" +
+      parts.push_back(gnuplot_text(bands[gi]) + " using 1:3:4 with filledcurves fillstyle transparent solid 0.15" +
                       (grouped ? colour : std::string(" lc rgb 'gray40'")) + " notitle");
-      parts.push_back(quoted(bands[gi].string()) + " using 1:2 with lines lw 3" +
-                      (grouped ? colour : std::string(" lc rgb 'black'")) + " title " + quoted(title + " (mean +- sd)"));
+      parts.push_back(gnuplot_text(bands[gi]) + " using 1:2 with lines lw 3" +
+                      (grouped ? colour : std::string(" lc rgb 'black'")) + " title " + gnuplot_text(title + " (mean +- sd)"));
     }
     for (size_t i = 0; i < runs.size(); ++i) {
       std::string style = " index " + std::to_string(i) + " using 1:2 with ";
       if (grouped) {
         const size_t gi = std::find(groups.begin(), groups.end(), group_of(runs[i])) - groups.begin();
-        parts.push_back(quoted((out / "success.dat").string()) + style + "lines lw 1 dt 3 lc " + std::to_string(gi + 1) + " notitle");
+        parts.push_back("'success.dat'" + style + "lines lw 1 dt 3 lc " + std::to_string(gi + 1) + " notitle");
       } else {
-        parts.push_back(quoted((out / "success.dat").string()) + style + "linespoints title " + quoted(runs[i].name));
+        parts.push_back("'success.dat'" + style + "linespoints title " + gnuplot_text(runs[i].name));
       }
     }
     for (size_t i = 0; i < parts.size(); ++i) gp += parts[i] + (i + 1 < parts.size() ? ", " : "\n");
@@ -226,7 +251,7 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
       }
     }
     if (cols.empty()) continue;
-    fs::path dat = out / ("ratings_" + r.name + ".dat");
+    const std::string dat = "ratings_" + r.stem + ".dat";
     std::string text;
     int sc = r.metrics.col("step");
     for (const auto& row : r.metrics.rows) {
@@ -234,18 +259,18 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
       for (int c : cols) text += " " + num(row[c]);
       text += "\n";
     }
-    write_file_atomic(dat.string(), text);
-    fs::path png = out / ("ratings_" + r.name + ".png");
-    gp += "set output " + quoted(png.string()) + "\nset title " + quoted("Ratings received so far by class: " + r.name) +
+    write_file_atomic((out / dat).string(), text);
+    const std::string png = "ratings_" + r.stem + ".png";
+    gp += "set output " + gnuplot_text(png) + "\nset title " + gnuplot_text("Ratings received so far by class: " + r.name) +
           "\nset xlabel 'env steps'\nset ylabel 'rated segments'\nplot ";
     for (size_t i = 0; i < cols.size(); ++i)
-      gp += quoted(dat.string()) + " using 1:" + std::to_string(i + 2) + " with linespoints lw 2 title " + quoted(names[i]) +
+      gp += gnuplot_text(dat) + " using 1:" + std::to_string(i + 2) + " with linespoints lw 2 title " + gnuplot_text(names[i]) +
             (i + 1 < cols.size() ? ", " : "\n");
-    files.push_back(png.string());
+    files.push_back((out / png).string());
   }
 
   // 3. Learned reward along an expert trajectory against ground-truth progress (paper fig. 15).
-  std::vector<std::pair<std::string, fs::path>> curves;
+  std::vector<std::pair<std::string, std::string>> curves;  // run name, data file
   for (const auto& r : runs) {
     fs::path csv = r.dir / "expert_reward.csv";
     if (!fs::exists(csv)) continue;
@@ -259,29 +284,23 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     std::string text;
     for (const auto& row : t.rows)
       text += num(row[tc]) + " " + num(row[pc]) + " " + num(hi > lo ? (row[lc] - lo) / (hi - lo) : 0.0) + "\n";
-    fs::path dat = out / ("expert_" + r.name + ".dat");
-    write_file_atomic(dat.string(), text);
+    const std::string dat = "expert_" + r.stem + ".dat";
+    write_file_atomic((out / dat).string(), text);
     curves.emplace_back(r.name, dat);
   }
   if (!curves.empty()) {
-    fs::path png = out / "expert_reward.png";
-    gp += "set output " + quoted(png.string()) +
-          "\nset title 'Learned reward (min-max normalised) along an expert episode'\n"
-          "set xlabel 'expert step'\nset ylabel 'normalised value'\nset yrange [-0.02:1.02]\nplot " +
-          quoted(curves[0].second.string()) + " using 1:2 with lines lw 3 lc rgb 'black' title 'ground-truth progress'";
+    gp += std::string("set output 'expert_reward.png'\n"
+                      "set title 'Learned reward (min-max normalised) along an expert episode'\n"
+                      "set xlabel 'expert step'\nset ylabel 'normalised value'\nset yrange [-0.02:1.02]\nplot ") +
+          gnuplot_text(curves[0].second) + " using 1:2 with lines lw 3 lc rgb 'black' title 'ground-truth progress'";
     for (const auto& [name, dat] : curves)
-      gp += ", " + quoted(dat.string()) + " using 1:3 with lines lw 2 title " + quoted("learned reward: " + name);
+      gp += ", " + gnuplot_text(dat) + " using 1:3 with lines lw 2 title " + gnuplot_text("learned reward: " + name);
     gp += "\n";
-    files.push_back(png.string());
+    files.push_back((out / "expert_reward.png").string());
   }
 
-  fs::path script = out / "report.gp";
-  write_file_atomic(script.string(), gp);
-  std::string cmd = "gnuplot " + quoted(script.string()) + " 2> " + quoted((out / "gnuplot.log").string());
-  int rc = std::system(cmd.c_str());
-  if (rc != 0)
-    throw Error("gnuplot failed (exit " + std::to_string(rc) + "); see " + (out / "gnuplot.log").string() +
-                " (is gnuplot installed? apt-get install gnuplot-nox)");
+  write_file_atomic((out / "report.gp").string(), gp);
+  run_gnuplot(out.string(), "report.gp");
   return files;
 }
 

@@ -30,6 +30,9 @@ ConfigSchema train_config_schema() {
       .add_bool("reset_critic_each_session", false,
                 "also reset the critic (and take reset_update steps) after every later rating session's "
                 "fit and relabelling; not in the paper (PEBBLE resets it once)")
+      .add_int("max_empty_sessions", 3,
+               "stop the run after this many feedback sessions in a row whose every query failed (each one "
+               "warns); 0 = never stop")
       .add_int("knn_k", 5, "k of the state-entropy k-NN")
       .add_int("eval_frequency", 10000, "env steps between evaluations (a metrics row each)")
       .add_int("num_eval_episodes", 10, "E: episodes per evaluation (deterministic policy)")
@@ -104,7 +107,8 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
                         "num_eval_episodes", "save_interval", "reset_update", "sac.hidden", "sac.layers",
                         "sac.batch_size", "knn_k", "reward_infer_batch"})
     check_positive(c, k);
-  for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity"}) check_positive(c, k, 0);
+  for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity", "max_empty_sessions"})
+    check_positive(c, k, 0);
   if (c.get_int("num_seed_steps") + c.get_int("num_unsup_steps") < 1)
     throw Error("num_seed_steps + num_unsup_steps must be >= 1 (the first rating session needs stored steps)");
   if (c.get_int("segment") > c.get_int("max_episode_steps"))
@@ -114,9 +118,28 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
     throw Error("reward_net=" + c.get_string("reward_net") + ": erlvlm train learns from images (reward_net=cnn)");
   if (method != "env-reward" && c.get_int("image_size") < 47)
     throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(c.get_int("image_size")));
+  // Batches are drawn with replacement, so a short run's small buffer is fine; past this bound a
+  // batch's tensors alone would fill memory.
+  constexpr int64_t kMaxSacBatch = 65536;
+  if (c.get_int("sac.batch_size") > kMaxSacBatch)
+    throw Error("sac.batch_size must be at most " + std::to_string(kMaxSacBatch) + ", got " +
+                std::to_string(c.get_int("sac.batch_size")));
+  if (c.get_int("replay_capacity") > 0 && c.get_int("replay_capacity") < c.get_int("max_episode_steps"))
+    throw Error("replay_capacity (" + std::to_string(c.get_int("replay_capacity")) +
+                ") must hold at least one episode (max_episode_steps=" + std::to_string(c.get_int("max_episode_steps")) + ")");
+  // PEBBLE's k-NN needs more stored states than k when its first update runs.
+  if (c.get_int("num_unsup_steps") > 0 && c.get_int("knn_k") >= c.get_int("num_seed_steps"))
+    throw Error("knn_k (" + std::to_string(c.get_int("knn_k")) + ") must be smaller than num_seed_steps (" +
+                std::to_string(c.get_int("num_seed_steps")) + "): the state-entropy k-NN starts on the seed steps' states");
+  reward::compute_threads_from(c);
   teacher::resolve_labels(c);  // labels agree with num_ratings
-  // The fit's settings now, not at the first rating session thousands of steps in.
-  if (method != "env-reward") reward::fit_settings_from(c);
+  // The fit's and the synthetic teacher's settings now, not at the first rating session
+  // thousands of steps in (and not after the run directory exists).
+  if (method != "env-reward") {
+    reward::fit_settings_from(c);
+    reward::net_spec_from(c);
+    if (c.get_string("teacher.kind") == "synthetic") teacher::make_teacher(c);
+  }
   return c;
 }
 
@@ -125,7 +148,7 @@ bool resume_may_change(const std::string& key) {
       "num_train_steps", "max_feedback", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
       "reward_infer_batch", "reward_infer_precision", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
       "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
-      "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url"};
+      "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url", "max_empty_sessions"};
   return keys.count(key) > 0;
 }
 

@@ -46,8 +46,11 @@ struct Run {
   int rc;
   std::string out;
 };
-Run run(const std::string& args) {
-  std::string cmd = std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm " + args + " 2>&1";
+// `cache_home` is the XDG_CACHE_HOME the command sees (the default answer store lives there), so
+// that no test writes to the user's own cache.
+Run run(const std::string& args, const std::string& cache_home = temp_dir("cli_cache_home")) {
+  std::string cmd = "XDG_CACHE_HOME=" + cache_home + " " + std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm " + args +
+                    " 2>&1";
   FILE* p = popen(cmd.c_str(), "r");
   std::string out;
   char buf[4096];
@@ -111,6 +114,41 @@ TEST(Cli, RatePrintsOneJsonLinePerImageAndFailsIfAnyFailed) {
   EXPECT_NE(exported.out.find("\"ratings\":1"), std::string::npos) << exported.out;
   EXPECT_TRUE(fs::exists(dir + "/dataset/ratings.jsonl"));
   EXPECT_TRUE(fs::exists(dir + "/dataset/images/000000.png"));
+}
+
+// `erlvlm rate` of the same images twice pays once: the answers go to the user's store by default.
+TEST(Cli, RateStoresAnswersByDefaultAndNoCacheAsksAgain) {
+  if (!have_cli()) GTEST_SKIP() << "erlvlm not built";
+  std::string dir = temp_dir("cli_default_store");
+  std::string images;
+  for (int i = 0; i < 3; ++i) {
+    save_png(dir + "/f" + std::to_string(i) + ".png", test_image(i));
+    images += " " + dir + "/f" + std::to_string(i) + ".png";
+  }
+  FakeVlm server([](const Recorded& r, int) {
+    return r.has_image ? openai_text("The drawer is open.") : openai_text("Rating: Good");
+  });
+  setenv("ERLVLM_TEST_KEY", kSecret, 1);
+  std::string common = "rate --teacher openai --base-url " + server.url() +
+                       " --model m --set teacher.api_key_env=ERLVLM_TEST_KEY --task \"The drawer is opened.\"";
+  const std::string home = dir + "/cache";
+  auto first = run(common + images, home);
+  ASSERT_EQ(first.rc, 0) << first.out;
+  EXPECT_EQ(server.count(), 6);
+  EXPECT_TRUE(fs::exists(home + "/erlvlm/answers/entries"));
+  auto second = run(common + images, home);
+  ASSERT_EQ(second.rc, 0) << second.out;
+  EXPECT_EQ(server.count(), 6);  // no request
+  EXPECT_NE(second.out.find("\"cached\":true"), std::string::npos) << second.out;
+  auto uncached = run(common + " --no-cache" + images, home);
+  ASSERT_EQ(uncached.rc, 0) << uncached.out;
+  EXPECT_EQ(server.count(), 12);
+  auto both = run(common + " --no-cache --cache-dir " + dir + "/x" + images, home);
+  EXPECT_NE(both.rc, 0);
+  EXPECT_NE(both.out.find("--cache-dir"), std::string::npos) << both.out;
+  EXPECT_EQ(server.count(), 12);
+  for (const auto& e : fs::recursive_directory_iterator(home))
+    if (e.is_regular_file()) EXPECT_EQ(read_file(e.path().string()).find(kSecret), std::string::npos) << e.path();
 }
 
 TEST(Cli, MissingKeyIsAnErrorBeforeAnyWork) {

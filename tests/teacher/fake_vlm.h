@@ -4,6 +4,7 @@
 // real Gemini or OpenAI wire format.
 #include <httplib.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
@@ -30,6 +31,10 @@ struct Reply {
   std::map<std::string, std::string> headers;
   double delay_s = 0;
   bool hang = false;  // never answers (until the server stops)
+  // Hostile or broken servers: the status and headers go out at once, then the body
+  double trickle_s = 0;  // one byte every trickle_s seconds
+  bool endless = false;  // chunked, never ending (blanks)
+  int close_after = -1;  // only its first close_after bytes, then the connection is closed
 };
 
 inline Reply json_reply(const nlohmann::json& j, int status = 200) {
@@ -134,7 +139,34 @@ class FakeVlm {
     --in_flight_;
     res.status = reply.status;
     for (const auto& [k, v] : reply.headers) res.set_header(k, v);
-    res.set_content(reply.body, "application/json");
+    if (reply.endless) {
+      res.set_chunked_content_provider("application/json", [this](size_t, httplib::DataSink& sink) {
+        // Paced, so that a client without a cap fills its memory slowly enough to fail a test.
+        static const std::string chunk(64 << 10, ' ');
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        return !stopping() && sink.write(chunk.data(), chunk.size());
+      });
+    } else if (reply.trickle_s > 0 || reply.close_after >= 0) {
+      // Returning false mid-body makes httplib drop the connection.
+      size_t end = reply.close_after >= 0 ? std::min<size_t>(reply.close_after, reply.body.size()) : reply.body.size();
+      res.set_content_provider(
+          reply.body.size(), "application/json",
+          [this, body = reply.body, end, trickle = reply.trickle_s](size_t offset, size_t, httplib::DataSink& sink) {
+            if (offset >= end || stopping()) return false;
+            if (trickle <= 0) return sink.write(body.data() + offset, end - offset);
+            std::unique_lock<std::mutex> lock(mutex_);
+            if (cv_.wait_for(lock, std::chrono::duration<double>(trickle), [this] { return stopping_; })) return false;
+            lock.unlock();
+            return sink.write(body.data() + offset, 1);
+          });
+    } else {
+      res.set_content(reply.body, "application/json");
+    }
+  }
+
+  bool stopping() const {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return stopping_;
   }
 
   Handler handler_;

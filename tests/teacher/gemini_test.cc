@@ -44,6 +44,7 @@ TEST(Gemini, RequestBodiesFollowTheTwoStageProtocol) {
   // Stage 1: image first, then the analysis prompt with the task; temperature 0; filters off.
   EXPECT_EQ(reqs[0].path, "/v1beta/models/pro-x:generateContent");
   EXPECT_EQ(reqs[0].headers["x-goog-api-key"], kSecret);
+  EXPECT_EQ(reqs[0].headers["content-type"], "application/json");
   const auto& parts = reqs[0].body["contents"][0]["parts"];
   ASSERT_EQ(parts.size(), 2u);
   EXPECT_EQ(parts[0]["inlineData"]["mimeType"], "image/png");
@@ -215,24 +216,24 @@ TEST(Gemini, AnAnswerOutsideTheScaleIsReaskedThenFailed) {
 }
 
 TEST(Gemini, RotatesKeysAndDropsARefusedOne) {
-  setenv("ERLVLM_TEST_KEYS", "key-A,key-B", 1);
+  setenv("ERLVLM_TEST_KEYS", "key-AAAAAAAA,key-BBBBBBBB", 1);
   FakeVlm server([](const Recorded& r, int) {
-    if (r.headers.at("x-goog-api-key") == "key-A") return gemini_error(403, "PERMISSION_DENIED", "bad key");
+    if (r.headers.at("x-goog-api-key") == "key-AAAAAAAA") return gemini_error(403, "PERMISSION_DENIED", "bad key");
     return r.has_image ? gemini_text("analysis") : gemini_text("Good");
   });
   auto t = make_teacher(fast_config("gemini", server.url(), {"teacher.api_key_env=ERLVLM_TEST_KEYS"}));
   auto answers = t->rate({one_frame(1), one_frame(2)});
   for (const auto& a : answers) EXPECT_TRUE(a.ok()) << a.error;
   int used_a = 0;
-  for (const auto& r : server.requests()) used_a += r.headers.at("x-goog-api-key") == "key-A";
+  for (const auto& r : server.requests()) used_a += r.headers.at("x-goog-api-key") == "key-AAAAAAAA";
   EXPECT_EQ(used_a, 1);  // disabled after its first 403
 }
 
 TEST(Gemini, A429CoolsItsKeyDownAndAnotherKeyGoesOnAtOnce) {
-  setenv("ERLVLM_TEST_KEYS2", "key-A,key-B", 1);
+  setenv("ERLVLM_TEST_KEYS2", "key-AAAAAAAA,key-BBBBBBBB", 1);
   std::atomic<int> a_calls{0};
   FakeVlm server([&](const Recorded& r, int) {
-    if (r.headers.at("x-goog-api-key") == "key-A" && a_calls++ == 0)
+    if (r.headers.at("x-goog-api-key") == "key-AAAAAAAA" && a_calls++ == 0)
       return gemini_error(429, "RESOURCE_EXHAUSTED", "quota", "2s", "GenerateRequestsPerMinute");
     return r.has_image ? gemini_text("analysis") : gemini_text("Good");
   });
@@ -242,8 +243,8 @@ TEST(Gemini, A429CoolsItsKeyDownAndAnotherKeyGoesOnAtOnce) {
   ASSERT_TRUE(a.ok()) << a.error;
   EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), 1.0);
   auto reqs = server.requests();
-  EXPECT_EQ(reqs[0].headers.at("x-goog-api-key"), "key-A");
-  EXPECT_EQ(reqs[1].headers.at("x-goog-api-key"), "key-B");  // the retry did not wait 2 s for A
+  EXPECT_EQ(reqs[0].headers.at("x-goog-api-key"), "key-AAAAAAAA");
+  EXPECT_EQ(reqs[1].headers.at("x-goog-api-key"), "key-BBBBBBBB");  // the retry did not wait 2 s for A
 }
 
 TEST(Gemini, APerDayQuotaDisablesTheKeyAndFailsWhenNoneIsLeft) {
@@ -370,6 +371,9 @@ TEST(Gemini, TheKeyNeverAppearsInAnswersStoreOrErrors) {
     for (const auto& s : a.stages) all += s.text;
   }
   EXPECT_NE(all.find("[redacted]"), std::string::npos);
+  // An answer that holds the key is a failure, not an answer edited into something else.
+  EXPECT_EQ(answers[1].failure, Failure::Malformed) << answers[1].error;
+  EXPECT_NE(answers[1].error.find("holds the API key"), std::string::npos) << answers[1].error;
   for (const auto& e : std::filesystem::recursive_directory_iterator(dir))
     if (e.is_regular_file()) all += read_file(e.path().string());
   EXPECT_EQ(all.find(kSecret), std::string::npos);

@@ -181,8 +181,14 @@ TEST(Client, Pieces) {
   EXPECT_EQ(b.scheme_host_port, "https://example.com:8443");
   EXPECT_EQ(b.path, "/v1");
   EXPECT_THROW(parse_base_url("example.com", "k"), Error);
-  KeyPool keys({"abc", "def"});
-  EXPECT_EQ(keys.redact("x abc y def"), "x [redacted] y [redacted]");
+  KeyPool keys({"abcdefgh", "12345678"});
+  EXPECT_EQ(keys.redact("x abcdefgh y 12345678"), "x [redacted] y [redacted]");
+  EXPECT_TRUE(keys.appears_in("..abcdefgh.."));
+  // A key too short to be a secret is never matched: key "o" must not turn "Good" into
+  // "G[redacted][redacted]d".
+  KeyPool short_key({"o"});
+  EXPECT_EQ(short_key.redact("Good"), "Good");
+  EXPECT_FALSE(short_key.appears_in("Good"));
   Budget budget(2);
   EXPECT_TRUE(budget.try_take());
   EXPECT_TRUE(budget.try_take());

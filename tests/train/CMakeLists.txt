@@ -1,3 +1,3 @@
-erlvlm_add_test_suite(test_train SOURCES train_test.cc frame_store_test.cc LIBS erlvlm_train)
-set_source_files_properties(frame_store_test.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+erlvlm_add_test_suite(test_train SOURCES train_test.cc frame_store_test.cc run_dir_test.cc LIBS erlvlm_train)
+set_source_files_properties(frame_store_test.cc run_dir_test.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 target_precompile_headers(test_train REUSE_FROM erlvlm_rl)

@@ -13,6 +13,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <random>
 #include <set>
 #include <sstream>
 
@@ -20,6 +21,7 @@
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/reward/dataset.h"
+#include "erlvlm/train/run_dir.h"
 #include "erlvlm/train/train.h"
 
 namespace erlvlm::train {
@@ -444,7 +446,93 @@ TEST(Train, KilledRunResumesWithoutAskingAgain) {
   EXPECT_EQ(metrics_without_time(killed, "sessions.csv"), metrics_without_time(whole, "sessions.csv"));
 }
 
+// A teacher whose every query fails: each session warns, and the run stops after
+// max_empty_sessions of them in a row instead of spending its schedule on nothing.
+TEST(Train, ARunWhoseTeacherNeverAnswersStops) {
+  fs::path dir = scratch("no-answers");
+  FakeVlm server([](const Recorded&, int) { return teacher::testing::openai_error(503, "overloaded"); });
+  auto o = vlm(server.url());
+  o.push_back("teacher.max_retries=0");
+  o.push_back("max_empty_sessions=2");
+  try {
+    train(dir, o);
+    ADD_FAILURE() << "the run went on without a usable answer";
+  } catch (const Error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("got no usable answer"), std::string::npos) << what;
+    EXPECT_NE(what.find("max_empty_sessions=2"), std::string::npos) << what;
+    EXPECT_NE(what.find("--resume " + dir.string()), std::string::npos) << what;
+  }
+  // Sessions at steps 120 and 180: the first one's row, then the second stopped the run; the
+  // checkpoint of step 100 stays for the resume.
+  EXPECT_EQ(lines_of(dir / "sessions.csv").size(), 2u);
+  EXPECT_TRUE(fs::exists(dir / "checkpoints/latest/state.json"));
+  EXPECT_TRUE(lines_of(dir / "ratings.jsonl").empty());
+}
+
 std::string erlvlm_binary() { return std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm"; }
+
+// Starts args[0] with its output thrown away; the child's pid.
+pid_t spawn_quietly(std::vector<std::string> args) {
+  const pid_t pid = fork();
+  if (pid != 0) return pid;
+  std::vector<char*> argv;
+  for (auto& a : args) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  freopen("/dev/null", "w", stderr);
+  freopen("/dev/null", "w", stdout);
+  execv(argv[0], argv.data());
+  _exit(127);
+}
+
+// Killed with SIGKILL again and again, at random moments of its rating sessions, then run to
+// its end: the queries the server was sent never pass teacher.budget (a query paid after the
+// last checkpoint counts on resume, though it is answered from the store).
+TEST(TrainCli, RandomKillsNeverSpendPastTheBudget) {
+  fs::path dir = scratch("kill-budget");
+  FakeVlm server(content_answers());
+  auto analyses = [&] {
+    int n = 0;
+    for (const auto& r : server.requests()) n += r.has_image;
+    return n;
+  };
+  // Drawer-open: its arm is in every frame, so no two rated segments are the same query.
+  const std::string preset = dir.string() + ".yaml";
+  write_file_atomic(preset, "task: drawer-open\n");
+  std::vector<std::string> args = {erlvlm_binary(), "train", "--config", preset, "--run-dir", dir.string(), "--quiet"};
+  for (auto& o : vlm(server.url())) args.push_back(o);
+  for (const char* o : {"task=drawer-open", "task_description=The drawer is open.", "teacher.budget=15"}) args.push_back(o);
+  std::mt19937 rng(7);
+  int kills = 0;
+  for (int round = 0; round < 10; ++round) {
+    if (round == 1) args = {erlvlm_binary(), "train", "--resume", dir.string(), "--quiet"};
+    const int before = server.count(), wait_for = std::uniform_int_distribution<int>(1, 7)(rng);
+    const pid_t pid = spawn_quietly(args);
+    ASSERT_GE(pid, 0);
+    int status = 0;
+    bool exited = false;
+    for (auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+         std::chrono::steady_clock::now() < deadline && server.count() < before + wait_for;)
+      if (waitpid(pid, &status, WNOHANG) == pid) {
+        exited = true;
+        break;
+      } else {
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+      }
+    if (!exited) {
+      kill(pid, SIGKILL);
+      waitpid(pid, &status, 0);
+      kills += WIFSIGNALED(status);
+    }
+    if (exited) break;  // the budget is spent: no request left to wait for
+  }
+  EXPECT_GE(kills, 3);
+  const std::string cmd = erlvlm_binary() + " train --resume " + dir.string() + " --quiet > /dev/null 2> " + dir.string() + ".err";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << read_file(dir.string() + ".err");
+  EXPECT_LE(analyses(), 15);
+  EXPECT_GE(analyses(), 10);
+  EXPECT_EQ(split(lines_of(dir / "metrics.csv").back())[0], "300");
+}
 
 // The command line, killed with SIGKILL once its first checkpoint exists, then resumed.
 TEST(TrainCli, KillNineThenResume) {
@@ -453,17 +541,8 @@ TEST(TrainCli, KillNineThenResume) {
                                    std::string(ERLVLM_SOURCE_DIR) + "/configs/sweep-into-quick.yaml",
                                    "--run-dir", dir.string(), "--quiet"};
   for (auto& o : tiny({"num_train_steps=600", "save_interval=50"})) args.push_back(o);
-  pid_t pid = fork();
+  const pid_t pid = spawn_quietly(args);
   ASSERT_GE(pid, 0);
-  if (pid == 0) {
-    std::vector<char*> argv;
-    for (auto& a : args) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    freopen("/dev/null", "w", stderr);
-    freopen("/dev/null", "w", stdout);
-    execv(argv[0], argv.data());
-    _exit(127);
-  }
   // Kill once the run is past its first rating session and its second checkpoint.
   auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
   int status = 0;
@@ -519,16 +598,18 @@ TEST(TrainCli, UnknownMethodIsOneLineAndExitTwo) {
   EXPECT_FALSE(fs::exists(dir));
 }
 
+// f throws an erlvlm::Error of one line that mentions `needle`.
+void expect_error(const std::function<void()>& f, const std::string& needle) {
+  try {
+    f();
+    ADD_FAILURE() << "no error; expected one mentioning " << needle;
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+    EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
+  }
+}
+
 TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
-  auto expect_error = [](const std::function<void()>& f, const std::string& needle) {
-    try {
-      f();
-      ADD_FAILURE() << "no error; expected one mentioning " << needle;
-    } catch (const Error& e) {
-      EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-      EXPECT_EQ(std::string(e.what()).find('\n'), std::string::npos) << e.what();
-    }
-  };
   expect_error([] { resolve_train_config({}, tiny({"method=magic"})); }, "method");
   expect_error([] { resolve_train_config({}, tiny({"num_train_step=5"})); }, "num_train_step");
   expect_error([] { resolve_train_config({}, tiny({"task=pick-place"})); }, "pick-place");
@@ -549,6 +630,108 @@ TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
     auto c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + p + ".yaml"}, {});
     EXPECT_FALSE(c.get_string("task_description").empty()) << p;
   }
+}
+
+// A run directory is the run's alone: a folder holding anything else is refused whole, values
+// that cannot run are refused before a folder exists, and a run stopped before its first
+// checkpoint may be resumed with a corrected value (nothing of it had counted yet).
+TEST(Train, ARunWritesOnlyIntoItsOwnFolder) {
+  fs::path dataset = scratch("not-a-run");
+  fs::create_directories(dataset);
+  write_file_atomic((dataset / "ratings.jsonl").string(), "{\"frames\": [\"a.png\"], \"rating\": 1}\n");
+  write_file_atomic((dataset / "dataset.yaml").string(), "num_ratings: 3\n");
+  write_file_atomic((dataset / "metrics.csv").string(), "mine\n");
+  expect_error([&] { train(dataset, tiny({"method=env-reward", "num_train_steps=100"})); }, "holds no run");
+  EXPECT_EQ(read_file((dataset / "ratings.jsonl").string()), "{\"frames\": [\"a.png\"], \"rating\": 1}\n");
+  EXPECT_EQ(read_file((dataset / "metrics.csv").string()), "mine\n");
+  EXPECT_EQ(read_file((dataset / "dataset.yaml").string()), "num_ratings: 3\n");
+
+  fs::path dir = scratch("late-values");
+  for (const char* bad : {"teacher.accuracy=2", "teacher.confusion=[1]", "sac.batch_size=100000000", "threads=-1",
+                          "seed=-1", "knn_k=100000", "replay_capacity=1", "image_size=100000"}) {
+    const std::string key = std::string(bad).substr(0, std::string(bad).find('='));
+    expect_error([&] { train(dir, tiny({bad})); }, key);
+    EXPECT_FALSE(fs::exists(dir)) << bad;
+  }
+
+  // Stopped at step 50, before the first checkpoint (step 100), then resumed with another
+  // seed: the same run as one made with that seed from the start.
+  train(dir, tiny({"seed=5"}), false, 50);
+  ASSERT_FALSE(fs::exists(dir / "checkpoints/latest"));
+  fs::remove(dir / "run.json");  // as if killed right after config.yaml
+  train(dir, tiny({"seed=4"}), true);
+  EXPECT_EQ(load_run_config(dir.string()).get_int("seed"), 4);
+  EXPECT_TRUE(fs::exists(dir / "run.json"));
+  fs::path fresh = scratch("late-values-fresh");
+  train(fresh, tiny({"seed=4"}));
+  EXPECT_EQ(metrics_without_time(dir), metrics_without_time(fresh));
+  EXPECT_EQ(lines_of(dir / "ratings.jsonl"), lines_of(fresh / "ratings.jsonl"));
+  // Once a checkpoint exists, what ran is fixed.
+  expect_error([&] { train(dir, tiny({"seed=6", "num_train_steps=400"}), true); }, "seed");
+}
+
+// A damaged checkpoint, or an evaluation asked for no episodes, is one line naming what is wrong.
+TEST(TrainCli, ADamagedCheckpointOrABadEpisodeCountIsOneLine) {
+  fs::path dir = scratch("damaged");
+  train(dir, tiny({"method=env-reward", "num_train_steps=100"}));
+  const std::string err = dir.string() + ".err";
+  const std::string bin = std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm";
+  auto run_cli = [&](const std::string& args) {
+    return WEXITSTATUS(std::system((bin + " " + args + " > /dev/null 2> " + err).c_str()));
+  };
+  EXPECT_EQ(run_cli("eval --run " + dir.string() + " --episodes -1"), 2);
+  EXPECT_NE(read_file(err).find("--episodes must be >= 1"), std::string::npos) << read_file(err);
+  fs::resize_file(dir / "checkpoints/latest/state.pt", 100);
+  EXPECT_EQ(run_cli("eval --run " + dir.string() + " --episodes 1"), 2);
+  EXPECT_NE(read_file(err).find("checkpoints/latest/state.pt: unreadable"), std::string::npos) << read_file(err);
+  EXPECT_EQ(lines_of(err).size(), 1u) << read_file(err);
+  write_file_atomic((dir / "checkpoints/latest/state.json").string(), "{\"step\": ");
+  EXPECT_EQ(run_cli("train --resume " + dir.string() + " num_train_steps=200 --quiet"), 2);
+  EXPECT_NE(read_file(err).find("state.json: malformed JSON"), std::string::npos) << read_file(err);
+}
+
+TEST(Train, ASecondProcessCannotEnterALiveRun) {
+  fs::path dir = scratch("locked-run");
+  train(dir, tiny({"method=env-reward", "num_train_steps=100"}));
+  RunDir held = RunDir::resume(dir);
+  try {
+    train(dir, tiny({"method=env-reward", "num_train_steps=200"}), true);
+    ADD_FAILURE() << "a second resume entered the run";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("in use by another erlvlm process"), std::string::npos) << e.what();
+  }
+  EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 2u);  // header + step 100: nothing written
+}
+
+// Shorter than an episode: the steps' learned rewards are given before SAC's first sample.
+TEST(Train, ARunShorterThanAnEpisodeTrains) {
+  fs::path dir = scratch("shorter-than-an-episode");
+  auto r = train(dir, tiny({"num_train_steps=20", "num_seed_steps=6", "num_unsup_steps=5", "knn_k=3", "sac.batch_size=4",
+                            "num_interact=5", "reward_batch=2", "max_feedback=4", "eval_frequency=10", "save_interval=10"}));
+  EXPECT_EQ(r.steps, 20);
+  EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 3u);
+}
+
+// A checkpoint that cannot be written (a file size limit stands in for a full disk) is one
+// line, leaves no partial checkpoint, and keeps the last complete one for a later resume.
+TEST(TrainCli, ACheckpointThatCannotBeWrittenLosesNothing) {
+  fs::path dir = scratch("disk-full");
+  train(dir, tiny(), false, 150);
+  const std::string state = read_file((dir / "checkpoints/latest/state.json").string());
+  const std::string err = dir.string() + ".err";
+  std::string cmd = "bash -c \"trap '' XFSZ; ulimit -f 256; exec " + std::string(ERLVLM_BINARY_DIR) + "/apps/erlvlm train --resume " +
+                    dir.string() + " --quiet\" > /dev/null 2> " + err;
+  const int rc = std::system(cmd.c_str());
+  EXPECT_EQ(WEXITSTATUS(rc), 2) << read_file(err);
+  const auto lines = lines_of(err);  // "run directory: DIR", then the error
+  ASSERT_EQ(lines.size(), 2u) << read_file(err);
+  EXPECT_EQ(lines[1].find("erlvlm: error: cannot write " + dir.string() + "/checkpoints/.tmp/"), 0u) << lines[1];
+  EXPECT_FALSE(fs::exists(dir / "checkpoints/.tmp"));
+  EXPECT_EQ(read_file((dir / "checkpoints/latest/state.json").string()), state);
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    EXPECT_EQ(e.path().filename().string().find(".tmp."), std::string::npos) << e.path();
+  auto r = train(dir, tiny(), true);
+  EXPECT_EQ(r.steps, 300);
 }
 
 // metrics.csv's SAC columns: per row, the updates since the previous row (one a step after the
@@ -700,6 +883,11 @@ TEST(Train, ResumeMayExtendTheRun) {
   train(dir, tiny({"num_train_steps=200", "method=env-reward"}));
   auto r = train(dir, tiny({"num_train_steps=300", "method=env-reward"}), true);
   EXPECT_EQ(r.steps, 300);
+  EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 4u);
+  // Resuming the finished run changes nothing and reports its last evaluation.
+  auto done = train(dir, tiny({"num_train_steps=300", "method=env-reward"}), true);
+  EXPECT_EQ(done.steps, 300);
+  EXPECT_EQ(done.final_success, std::stod(split(lines_of(dir / "metrics.csv").back())[5]));
   EXPECT_EQ(lines_of(dir / "metrics.csv").size(), 4u);
 }
 

@@ -4,13 +4,32 @@
 // Nested YAML maps are addressed with dotted keys ("teacher.base_url"). An unknown key or a
 // value of the wrong type is an erlvlm::Error naming the key and where it came from.
 // A YAML file may start with `extends: other.yaml` (relative to itself) to inherit a preset.
+// Hostile files are refused: non-regular files, files over kMaxConfigFileBytes, `extends:`
+// cycles or chains deeper than kMaxExtendsDepth, documents over kMaxYamlNodes nodes once
+// aliases are expanded, and a key given twice in one file.
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <string>
 #include <variant>
 #include <vector>
 
+namespace YAML {
+class Node;
+}
+
 namespace erlvlm {
+
+constexpr int kMaxExtendsDepth = 16;
+// yaml-cpp shares an aliased node instead of copying it, so a small file of nested aliases
+// stands for an exponentially large tree: walking it would never end.
+constexpr size_t kMaxYamlNodes = 100'000;
+
+// Parses YAML text; malformed YAML, or more than kMaxYamlNodes nodes counting each alias
+// expansion, is a one-line erlvlm::Error naming `origin` (and the line where known).
+YAML::Node parse_yaml(const std::string& text, const std::string& origin);
+// parse_yaml of a file read with read_regular_file (at most kMaxConfigFileBytes).
+YAML::Node load_yaml_file(const std::string& path, const std::string& what = "YAML file");
 
 using ConfigValue = std::variant<bool, int64_t, double, std::string, std::vector<std::string>,
                                  std::vector<double>>;
@@ -40,6 +59,8 @@ class ConfigSchema {
   ConfigSchema& merge(const ConfigSchema& other);
 
   const ConfigKey* find(const std::string& key) const;
+  // Whether some declared key starts with `prefix` ("teacher." for "teacher.model").
+  bool has_prefix(const std::string& prefix) const;
   const std::vector<ConfigKey>& keys() const { return keys_; }
   // "key (type, default): help" lines, for --help texts.
   std::string describe() const;
@@ -80,6 +101,7 @@ class Config {
 
  private:
   const ConfigValue& value(const std::string& key, ConfigType expected) const;
+  void apply_yaml(const YAML::Node& root, const std::string& origin);
   ConfigSchema schema_;
   std::map<std::string, ConfigValue> values_;
   std::map<std::string, bool> explicitly_set_;

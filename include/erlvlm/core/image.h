@@ -18,7 +18,13 @@ struct Image {
   bool empty() const { return pixels.empty(); }
 };
 
-// Decodes PNG or JPEG (any channel count, converted to RGB). Throws Error naming `path`.
+// The most pixels a decoded image may have (120 MB as RGB), checked from its header before
+// decoding, so that a small file declaring a huge image is refused instead of filling memory.
+constexpr int64_t kMaxImagePixels = 40'000'000;
+
+// Decodes PNG or JPEG (any channel count, converted to RGB). Throws Error naming `path`: a
+// missing file or one that is not a regular file, over kMaxImageFileBytes, undecodable, or
+// over kMaxImagePixels.
 Image load_image(const std::string& path);
 Image decode_image(const std::vector<uint8_t>& bytes, const std::string& origin);
 std::vector<uint8_t> encode_png(const Image& image);

@@ -39,9 +39,17 @@ struct NetSpec {
   int64_t ensemble_size = 3;
 };
 
+// Bounds on sizes a config may ask for: past them memory runs out long before a result (a
+// 100,000 px image is 30 GB a frame), so they are refused when the config is read.
+constexpr int64_t kMaxImageSize = 1024;
+constexpr int64_t kMaxEnsembleSize = 64;
+constexpr int64_t kMaxThreads = 1024;
+
 // Declares every reward key with its default (the paper's ERL-VLM settings).
 ConfigSchema reward_config_schema();
 FitSettings fit_settings_from(const Config& config);
 NetSpec net_spec_from(const Config& config);
+// `threads`, checked, with 0 resolved to this machine's cores (every command means the same by it).
+int compute_threads_from(const Config& config);
 
 }  // namespace erlvlm::reward

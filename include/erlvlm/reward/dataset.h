@@ -25,6 +25,9 @@ struct RatingEntry {
   int line = 0;  // line number in ratings.jsonl, for messages
 };
 
+// More classes than any rating scale uses; a larger num_ratings is a typo or a hostile file.
+constexpr int64_t kMaxNumRatings = 100;
+
 struct DatasetInfo {
   int64_t num_ratings = 3;
   std::vector<std::string> rating_labels;
@@ -41,13 +44,23 @@ struct RatingDataset {
   std::vector<int64_t> class_counts() const;
 };
 
+struct DatasetLoadOptions {
+  bool require_two_classes = true;
+  // Accept frame paths that are absolute or climb out of the dataset folder with "..".
+  bool allow_outside_paths = false;
+};
+
 // Parses dataset.yaml and ratings.jsonl. Every problem is an erlvlm::Error naming the file and
-// line: a missing file, malformed JSON, a rating outside 0..n-1, frames of unequal counts, an
-// empty dataset, a dataset with a single class (`require_two_classes`).
+// line: a missing or non-regular file, malformed JSON, a key given twice on a line, a rating
+// outside 0..n-1, num_ratings outside 2..kMaxNumRatings, frames of unequal counts, a frame path
+// that is empty, holds a NUL or leaves the folder (unless allow_outside_paths), an empty
+// dataset, a dataset with a single class (require_two_classes).
+RatingDataset load_rating_dataset(const std::string& dir, const DatasetLoadOptions& options);
 RatingDataset load_rating_dataset(const std::string& dir, bool require_two_classes = true);
 
-// Decodes and resizes every frame: uint8 [N, H, 3, S, S]. A missing or unreadable image is an
-// error naming the image and its line. Decodes on `threads` threads.
+// Decodes and resizes every frame: uint8 [N, H, 3, S, S]. A missing, unreadable, non-regular,
+// oversized or undecodable image is an error naming the image and its line. Decodes on
+// `threads` threads.
 torch::Tensor load_frames(const RatingDataset& data, int64_t image_size, int threads = 2);
 // State-action inputs: float [N, H, D].
 torch::Tensor load_inputs(const RatingDataset& data);

@@ -61,8 +61,14 @@ class KeyPool {
   void cooldown(int index, double seconds);
   void disable(int index);
   size_t size() const { return keys_.size(); }
-  // Replaces every occurrence of any key in `text` with "[redacted]".
+  // Keys shorter than this are placeholders, not secrets (vLLM's "EMPTY"): redacting them would
+  // rewrite ordinary words (key "o" turns "Good" into "G[redacted][redacted]d").
+  static constexpr size_t kMinSecretLength = 8;
+  // Replaces every occurrence of a key of at least kMinSecretLength characters with "[redacted]".
+  // For texts a key could leak into (error messages, logs); never applied to an answer.
   std::string redact(std::string text) const;
+  // True when `text` holds a key of at least kMinSecretLength characters.
+  bool appears_in(const std::string& text) const;
 
  private:
   std::vector<std::string> keys_;

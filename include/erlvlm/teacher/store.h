@@ -11,6 +11,8 @@
 //   images/<sha256>.png         the segment frames, content-addressed (shared between entries)
 //   failures.jsonl              one line per failed query (kind, error, stage texts, time): an
 //                               audit log, never served as an answer, so the query is asked again.
+//   sent.jsonl                  one line per query about to be sent (its key and time), written
+//                               before the request: the queries paid for, whatever was answered.
 // API keys are never written to the store.
 #include <mutex>
 #include <optional>
@@ -36,6 +38,10 @@ class AnswerStore {
   void put(const std::string& key, nlohmann::json entry,
            const std::vector<std::vector<uint8_t>>& frame_pngs);
   void record_failure(const nlohmann::json& failure);
+  // A query that is about to cost a request, recorded before it is sent; and how many were
+  // recorded. A run killed after paying counts those queries on resume (teacher.budget).
+  void record_sent(const std::string& key);
+  int64_t sent_count() const;
   std::vector<std::string> keys() const;
 
  private:
@@ -43,6 +49,11 @@ class AnswerStore {
   std::string dir_;
   mutable std::mutex mutex_;
 };
+
+// The user's answer store, shared by every command that asks a VLM:
+// $XDG_CACHE_HOME/erlvlm/answers, else $HOME/.cache/erlvlm/answers (an XDG_CACHE_HOME that is not
+// an absolute path is ignored, as the XDG spec says). Throws Error when neither can be used.
+std::string default_store_dir();
 
 struct ExportOptions {
   std::string task;  // only entries for this task description ("" = all; they must agree)

@@ -33,8 +33,8 @@ struct Segment {
 
 enum class Failure {
   None,
-  Transport,     // connection refused / reset / TLS error
-  Timeout,       // no answer within teacher.timeout_s
+  Transport,     // connection refused / reset / closed mid-response / TLS error
+  Timeout,       // silent past teacher.timeout_s, or not done within teacher.request_deadline_s
   RateLimited,   // 429 after every retry, a per-day quota, or a wait longer than allowed
   ServerError,   // 5xx after every retry
   BadRequest,    // 400 / 404: the request itself is wrong (model name, field)
@@ -43,6 +43,7 @@ enum class Failure {
   Empty,         // an answer with no text
   Truncated,     // the answer was cut off (max tokens)
   Malformed,     // a response body that is not the expected JSON
+  TooLarge,      // a response over teacher.max_response_bytes or an answer over max_answer_bytes
   OutOfScale,    // the text names no label of the scale (or the wrong number of them)
   Budget,        // refused: the query budget is spent
   NoGroundTruth, // synthetic teacher: the segment carries no progress/success/return
@@ -53,7 +54,7 @@ const char* failure_name(Failure f);
 struct StageRecord {
   std::string name;
   std::string model;
-  std::string text;  // raw answer text (redacted of any API key)
+  std::string text;  // raw answer text (an excerpt when it was over teacher.max_answer_bytes)
   double latency_s = 0;
   int64_t input_tokens = 0;
   int64_t output_tokens = 0;
