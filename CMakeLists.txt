@@ -30,11 +30,9 @@ find_package(Torch REQUIRED)
 include_directories(${CMAKE_SOURCE_DIR}/include)
 
 # Modules, in dependency order (each may use only the ones before it):
-# core <- env, teacher, reward <- rl <- train <- report <- apps.
-foreach(module core env teacher reward rl train report)
-  if(EXISTS ${CMAKE_SOURCE_DIR}/src/${module}/CMakeLists.txt)
-    add_subdirectory(src/${module})
-  endif()
+# core <- env, teacher, reward <- rl <- train <- apps.
+foreach(module core env teacher reward rl train)
+  add_subdirectory(src/${module})
 endforeach()
 
 add_subdirectory(apps)

@@ -167,9 +167,19 @@ PassStats RewardTrainer::train_pass(const RatedSegments& data) {
 
 FitSummary RewardTrainer::fit(const RatedSegments& data,
                               const std::function<void(int64_t, const PassStats&)>& on_pass) {
+  return fit_passes([&] { return train_pass(data); }, on_pass);
+}
+
+FitSummary RewardTrainer::fit_preferences(const torch::Tensor& frames_a, const torch::Tensor& frames_b,
+                                          const std::vector<int64_t>& preferred) {
+  return fit_passes([&] { return train_preference_pass(frames_a, frames_b, preferred); }, {});
+}
+
+FitSummary RewardTrainer::fit_passes(const std::function<PassStats()>& pass_once,
+                                     const std::function<void(int64_t, const PassStats&)>& on_pass) {
   FitSummary summary;
   for (int64_t pass = 0; pass < settings_.max_passes; ++pass) {
-    summary.passes.push_back(train_pass(data));
+    summary.passes.push_back(pass_once());
     if (on_pass) on_pass(pass, summary.passes.back());
     if (summary.passes.back().accuracy > settings_.acc_stop && pass > settings_.least_passes &&
         pass + 1 < settings_.max_passes) {

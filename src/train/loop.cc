@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -215,6 +216,9 @@ class Loop {
   double reward_pending_steps();
   teacher::Segment segment_at(int64_t end_slot, std::vector<std::vector<uint8_t>>* pngs);
   std::vector<int64_t> sample_segment_ends(int64_t count);
+  int64_t queries_to_ask() const;  // this session's: reward_batch, or what is left of max_feedback
+  // The VLM teacher, or a synthetic one seeded for this session (kept in `synthetic`).
+  teacher::Teacher& teacher_for_session(std::unique_ptr<teacher::Teacher>& synthetic);
   void rating_session();
   void preference_session();
   // Counts a teacher's answer against the budget; false for a failure (never rated).
@@ -242,6 +246,13 @@ class Loop {
   void write_start_files(bool replace);
   void check_resume_config();
   std::unique_ptr<teacher::Teacher> session_teacher();
+  // metrics.csv, a column each: its name and its cell in a row. The header and every row come
+  // from this one list; columns are only ever added at the end (a resume upgrades older files).
+  struct MetricsColumn {
+    std::string name;
+    std::function<std::string(const EvalResult&)> value;
+  };
+  std::vector<MetricsColumn> metrics_columns() const;
   std::string metrics_header() const;
   static std::string sessions_header();
 
@@ -486,14 +497,24 @@ json Loop::keep_segment(const teacher::Segment& seg, int64_t row, const std::str
   return paths;
 }
 
+int64_t Loop::queries_to_ask() const {
+  return std::min(config_.get_int("reward_batch"), config_.get_int("max_feedback") - queries_spent_);
+}
+
+teacher::Teacher& Loop::teacher_for_session(std::unique_ptr<teacher::Teacher>& synthetic) {
+  if (vlm_teacher_) return *vlm_teacher_;
+  synthetic = session_teacher();
+  return *synthetic;
+}
+
 void Loop::rating_session() {
-  const int64_t ask = std::min(config_.get_int("reward_batch"), config_.get_int("max_feedback") - queries_spent_);
+  const int64_t ask = queries_to_ask();
   if (ask <= 0) return;
   auto ends = sample_segment_ends(ask);
   std::vector<teacher::Segment> segs;
   for (auto e : ends) segs.push_back(segment_at(e, nullptr));
-  auto teacher = vlm_teacher_ ? nullptr : session_teacher();
-  teacher::Teacher& t = vlm_teacher_ ? *vlm_teacher_ : *teacher;
+  std::unique_ptr<teacher::Teacher> synthetic;
+  teacher::Teacher& t = teacher_for_session(synthetic);
   auto answers = t.rate(segs);
   auto truths = truth_->rate(segs);
   std::string lines;
@@ -524,7 +545,7 @@ void Loop::rating_session() {
 }
 
 void Loop::preference_session() {
-  const int64_t ask = std::min(config_.get_int("reward_batch"), config_.get_int("max_feedback") - queries_spent_);
+  const int64_t ask = queries_to_ask();
   if (ask <= 0) return;
   auto ends = sample_segment_ends(2 * ask);
   std::vector<teacher::Segment> first, second;
@@ -532,8 +553,8 @@ void Loop::preference_session() {
     first.push_back(segment_at(ends[2 * i], nullptr));
     second.push_back(segment_at(ends[2 * i + 1], nullptr));
   }
-  auto teacher = vlm_teacher_ ? nullptr : session_teacher();
-  teacher::Teacher& t = vlm_teacher_ ? *vlm_teacher_ : *teacher;
+  std::unique_ptr<teacher::Teacher> synthetic;
+  teacher::Teacher& t = teacher_for_session(synthetic);
   auto answers = t.compare(first, second);
   std::string lines;
   for (size_t i = 0; i < answers.size(); ++i) {
@@ -598,13 +619,9 @@ int64_t Loop::fit_reward() {
     int usable = 0;
     for (auto p : rated_labels_) usable += p >= 0;
     if (usable > 0) {
-      auto a = rated_frames_.slice(0, 0, m), b = pref_b_frames_.slice(0, 0, m);
-      for (int64_t pass = 0; pass < fs_.max_passes; ++pass) {
-        auto stats = trainer.train_preference_pass(a, b, rated_labels_);
-        reward_acc_ = stats.accuracy;
-        fit_passes_ = passes = pass + 1;
-        if (stats.accuracy > fs_.acc_stop && pass > fs_.least_passes) break;
-      }
+      auto summary = trainer.fit_preferences(rated_frames_.slice(0, 0, m), pref_b_frames_.slice(0, 0, m), rated_labels_);
+      reward_acc_ = summary.last().accuracy;
+      fit_passes_ = passes = static_cast<int64_t>(summary.passes.size());
     }
   } else {
     reward::RatedSegments data;
@@ -735,16 +752,56 @@ void Loop::write_expert_curve(const fs::path& path) {
   write_file_atomic(path.string(), csv);
 }
 
+std::vector<Loop::MetricsColumn> Loop::metrics_columns() const {
+  const auto num = csv_number;
+  const auto count = [](int64_t v) { return std::to_string(v); };
+  const auto seconds_here = [this] { return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count(); };
+  const auto per_episode = [this](double sum) { return row_episodes_ ? sum / static_cast<double>(row_episodes_) : NAN; };
+  const auto per_update = [this](double sum) { return sac_row_.updates ? sum / static_cast<double>(sac_row_.updates) : NAN; };
+  using Eval = const EvalResult&;
+  std::vector<MetricsColumn> c = {
+      {"step", [=](Eval) { return count(step_); }},
+      {"episodes", [=](Eval) { return count(episode_); }},
+      {"train_return_learned", [=](Eval) { return num(learned() ? per_episode(row_learned_) : NAN); }},
+      {"train_return_true", [=](Eval) { return num(per_episode(row_true_)); }},
+      {"train_success", [=](Eval) { return num(per_episode(static_cast<double>(row_successes_))); }},
+      {"eval_success", [=](Eval e) { return num(e.success_rate); }},
+      {"eval_return_true", [=](Eval e) { return num(e.mean_true_return); }},
+      {"eval_return_learned", [=](Eval e) { return num(learned() ? e.mean_learned_return : NAN); }},
+      {"ratings", [=](Eval) { return count(static_cast<int64_t>(rated_labels_.size())); }},
+  };
+  const std::vector<std::string> classes = preferences() ? std::vector<std::string>{"pref_first", "pref_second", "pref_unsure"}
+                                                         : std::vector<std::string>{};
+  for (size_t k = 0; k < class_counts_.size(); ++k)
+    c.push_back({preferences() ? classes[k] : "rated_" + std::to_string(k), [=](Eval) { return count(class_counts_[k]); }});
+  const std::vector<MetricsColumn> rest = {
+      {"reward_acc", [=](Eval) { return num(reward_acc_); }},
+      {"fit_passes", [=](Eval) { return count(fit_passes_); }},
+      {"teacher_acc", [=](Eval) { return num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN); }},
+      {"queries_spent", [=](Eval) { return count(queries_spent_); }},
+      {"queries_failed", [=](Eval) { return count(queries_failed_); }},
+      {"sessions", [=](Eval) { return count(sessions_); }},
+      {"wall_s", [=](Eval) { return num(wall_before_ + seconds_here()); }},
+      {"steps_per_s", [=](Eval) { const double s = seconds_here(); return num(s > 0 ? (step_ - start_step_) / s : NAN); }},
+      {"session_s", [=](Eval) { return num(phase_s_.session); }},
+      {"fit_s", [=](Eval) { return num(phase_s_.fit); }},
+      {"relabel_s", [=](Eval) { return num(phase_s_.relabel); }},
+      {"eval_s", [=](Eval) { return num(phase_s_.eval); }},
+      {"sac_updates", [=](Eval) { return count(sac_row_.updates); }},
+      {"critic_loss", [=](Eval) { return num(per_update(sac_row_.critic_loss)); }},
+      {"actor_loss", [=](Eval) { return num(per_update(sac_row_.actor_loss)); }},
+      {"actor_entropy", [=](Eval) { return num(per_update(sac_row_.entropy)); }},
+      {"alpha", [=](Eval) { return num(agent_->alpha()); }},
+      {"batch_reward", [=](Eval) { return num(per_update(sac_row_.batch_reward)); }},
+  };
+  c.insert(c.end(), rest.begin(), rest.end());
+  return c;
+}
+
 std::string Loop::metrics_header() const {
-  std::string h = "step,episodes,train_return_learned,train_return_true,train_success,eval_success,eval_return_true,"
-                  "eval_return_learned,ratings";
-  if (preferences())
-    h += ",pref_first,pref_second,pref_unsure";
-  else
-    for (int64_t c = 0; c < num_classes_; ++c) h += ",rated_" + std::to_string(c);
-  h += ",reward_acc,fit_passes,teacher_acc,queries_spent,queries_failed,sessions,wall_s,steps_per_s,"
-       "session_s,fit_s,relabel_s,eval_s,sac_updates,critic_loss,actor_loss,actor_entropy,alpha,batch_reward\n";
-  return h;
+  std::string h;
+  for (const auto& c : metrics_columns()) h += (h.empty() ? "" : ",") + c.name;
+  return h + "\n";
 }
 
 std::string Loop::sessions_header() {
@@ -785,24 +842,9 @@ std::string Loop::answer_counts_text() const {
 }
 
 void Loop::write_metrics_row(const EvalResult& ev) {
-  const double wall = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  const auto num = csv_number;
-  std::string row = std::to_string(step_) + "," + std::to_string(episode_) + ",";
-  const double ne = static_cast<double>(row_episodes_);
-  row += num(row_episodes_ && learned() ? row_learned_ / ne : NAN) + "," + num(row_episodes_ ? row_true_ / ne : NAN) +
-         "," + num(row_episodes_ ? row_successes_ / ne : NAN) + ",";
-  row += num(ev.success_rate) + "," + num(ev.mean_true_return) + "," + num(learned() ? ev.mean_learned_return : NAN) +
-         "," + std::to_string(rated_labels_.size());
-  for (auto c : class_counts_) row += "," + std::to_string(c);
-  row += "," + num(reward_acc_) + "," + std::to_string(fit_passes_) + "," + num(truth_total_ ? static_cast<double>(truth_correct_) / truth_total_ : NAN);
-  row += "," + std::to_string(queries_spent_) + "," + std::to_string(queries_failed_) + "," + std::to_string(sessions_);
-  row += "," + num(wall) + "," + num(elapsed > 0 ? (step_ - start_step_) / elapsed : NAN);
-  row += "," + num(phase_s_.session) + "," + num(phase_s_.fit) + "," + num(phase_s_.relabel) + "," + num(phase_s_.eval);
-  const double nu = static_cast<double>(sac_row_.updates);
-  const auto mean = [&](double sum) { return num(sac_row_.updates ? sum / nu : NAN); };
-  row += "," + std::to_string(sac_row_.updates) + "," + mean(sac_row_.critic_loss) + "," + mean(sac_row_.actor_loss) +
-         "," + mean(sac_row_.entropy) + "," + num(agent_->alpha()) + "," + mean(sac_row_.batch_reward) + "\n";
+  std::string row;
+  for (const auto& c : metrics_columns()) row += (row.empty() ? "" : ",") + c.value(ev);
+  row += "\n";
   append_text(run_.metrics(), row);
   ++metric_rows_;
   row_episodes_ = row_successes_ = 0;

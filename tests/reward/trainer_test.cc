@@ -178,6 +178,20 @@ TEST(PreferenceFit, LearnsFromPairwiseAnswersAndSkipsUnsure) {
   EXPECT_GT(stats.accuracy, 0.9);
   auto probe = torch::linspace(0, 1, 30).unsqueeze(1);
   EXPECT_GT(spearman(to_vector(ensemble.mean_rewards(probe)), to_vector(probe.squeeze(1))), 0.9);
+
+  // fit_preferences stops as fit() does: after least_reward_update, once accuracy passes the bar.
+  settings.max_passes = 10;
+  settings.least_passes = 1;
+  settings.acc_stop = 0.5;
+  RewardEnsemble fresh(spec, 4);
+  RewardTrainer stopping(fresh, settings);
+  auto summary = stopping.fit_preferences(a, b, preferred);
+  EXPECT_TRUE(summary.stopped_early);
+  EXPECT_EQ(summary.passes.size(), 3u);  // passes 0 and 1 may not stop; pass 2 (accuracy > 0.5) does
+  settings.acc_stop = 1.1;  // never reached: every pass runs
+  RewardEnsemble other(spec, 5);
+  RewardTrainer all(other, settings);
+  EXPECT_EQ(all.fit_preferences(a, b, preferred).passes.size(), 10u);
 }
 
 }  // namespace

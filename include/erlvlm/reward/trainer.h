@@ -54,10 +54,18 @@ class RewardTrainer {
   // RL-VLM-F: one pass over preference pairs; `preferred[i]` is 0 or 1 (unsure: -1, skipped).
   PassStats train_preference_pass(const torch::Tensor& frames_a, const torch::Tensor& frames_b,
                                   const std::vector<int64_t>& preferred);
+  // RL-VLM-F's fit: preference passes with fit()'s early stop (epochs, reward_acc_stop,
+  // least_reward_update).
+  FitSummary fit_preferences(const torch::Tensor& frames_a, const torch::Tensor& frames_b,
+                             const std::vector<int64_t>& preferred);
 
   torch::optim::Adam& optimizer() { return optimizer_; }
 
  private:
+  // Runs `pass` up to max_passes times, stopping once a pass's accuracy passes acc_stop (after
+  // least_passes, and not on the last pass, which would end anyway).
+  FitSummary fit_passes(const std::function<PassStats()>& pass,
+                        const std::function<void(int64_t, const PassStats&)>& on_pass);
   torch::Tensor segment_returns(int64_t member, const torch::Tensor& frames,
                                 const std::vector<int64_t>& idx);
   RewardEnsemble& ensemble_;
