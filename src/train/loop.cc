@@ -73,6 +73,35 @@ void rng_from_text(std::mt19937_64& rng, const std::string& text) {
   if (!s) throw Error("checkpoint: unreadable RNG state");
 }
 
+// One value of a checkpoint's state.json: how it is written and read back. The loop lists its
+// state once (Loop::checkpoint_fields) and both save and load walk that list.
+struct StateField {
+  const char* key;
+  std::function<json()> save;
+  std::function<void(const json&)> load;
+  bool required = true;  // false: absent from older checkpoints, which keep the default
+};
+
+template <typename T>
+StateField plain_field(const char* key, T& value, bool required = true) {
+  return {key, [&value] { return json(value); }, [&value](const json& j) { value = j.get<T>(); }, required};
+}
+
+// Several values as one JSON array, in order (older checkpoints wrote them so).
+template <typename... T>
+StateField array_field(const char* key, bool required, T&... values) {
+  return {key, [&values...] { return json::array({json(values)...}); },
+          [&values...](const json& j) {
+            size_t i = 0;
+            ((values = j.at(i++).template get<T>()), ...);
+          },
+          required};
+}
+
+StateField rng_field(const char* key, std::mt19937_64& rng) {
+  return {key, [&rng] { return json(rng_text(rng)); }, [&rng](const json& j) { rng_from_text(rng, j.get<std::string>()); }};
+}
+
 std::string value_text(const Config& c, const ConfigKey& k) {
   std::ostringstream s;
   switch (k.type) {
@@ -162,28 +191,26 @@ struct StepStore {
   torch::Tensor progress;     // [cap] float64, in [0, 1]
   torch::Tensor success;      // [cap] uint8
   torch::Tensor true_reward;  // [cap] float64
-  void save(torch::serialize::OutputArchive& a) const {
-    if (frames.defined()) a.write("frames", frames);
-    a.write("states", states);
-    a.write("episode", episode);
-    a.write("ep_step", ep_step);
-    a.write("progress", progress);
-    a.write("success", success);
-    a.write("true_reward", true_reward);
+  // Its tensors by archive name, listed once for save and load.
+  template <typename F>
+  void each(F&& f) {
+    if (frames.defined()) f("frames", frames);
+    f("states", states);
+    f("episode", episode);
+    f("ep_step", ep_step);
+    f("progress", progress);
+    f("success", success);
+    f("true_reward", true_reward);
+  }
+  void save(torch::serialize::OutputArchive& a) {
+    each([&](const char* key, torch::Tensor& t) { a.write(key, t); });
   }
   void load(torch::serialize::InputArchive& a) {
-    auto rd = [&](const char* k, torch::Tensor& t) {
+    each([&](const char* key, torch::Tensor& t) {
       torch::Tensor v;
-      a.read(k, v);
+      a.read(key, v);
       t.copy_(v);
-    };
-    if (frames.defined()) rd("frames", frames);
-    rd("states", states);
-    rd("episode", episode);
-    rd("ep_step", ep_step);
-    rd("progress", progress);
-    rd("success", success);
-    rd("true_reward", true_reward);
+    });
   }
 };
 
@@ -238,6 +265,8 @@ class Loop {
   std::string answer_counts_text() const;
   void write_metrics_row(const EvalResult& eval);
   double last_evaluated_success() const;  // metrics.csv's last eval_success (NaN: none yet)
+  // Every counter, stream and running sum a checkpoint's state.json holds, listed once.
+  std::vector<StateField> checkpoint_fields();
   void save_checkpoint();
   void write_checkpoint(const fs::path& tmp);  // into tmp, then swapped in as checkpoints/latest
   void load_checkpoint(const fs::path& dir);
@@ -852,6 +881,40 @@ void Loop::write_metrics_row(const EvalResult& ev) {
   sac_row_ = {};
 }
 
+std::vector<StateField> Loop::checkpoint_fields() {
+  constexpr bool kOptional = false;
+  return {
+      plain_field("step", step_),
+      plain_field("episode", episode_),
+      plain_field("sessions", sessions_),
+      plain_field("queries_spent", queries_spent_),
+      plain_field("queries_failed", queries_failed_),
+      plain_field("budget_used", budget_used_),
+      plain_field("truth_total", truth_total_),
+      plain_field("truth_correct", truth_correct_),
+      plain_field("metric_rows", metric_rows_),
+      plain_field("session_rows", session_rows_, kOptional),  // older checkpoints: no sessions.csv
+      plain_field("next_save", next_save_),
+      plain_field("class_counts", class_counts_),
+      plain_field("failures", failures_),
+      plain_field("labels", rated_labels_),
+      {"reward_acc", [this] { return std::isnan(reward_acc_) ? json(nullptr) : json(reward_acc_); },
+       [this](const json& j) { reward_acc_ = j.is_null() ? NAN : j.get<double>(); }},
+      plain_field("fit_passes", fit_passes_, kOptional),
+      array_field("phase_s", kOptional, phase_s_.session, phase_s_.fit, phase_s_.relabel, phase_s_.eval),
+      {"wall_s", [this] { return json(wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count()); },
+       [this](const json& j) { wall_before_ = j.get<double>(); }},
+      array_field("row", true, row_episodes_, row_successes_, row_learned_, row_true_),
+      // Checkpoints from before the SAC columns have none: that row's means start at the resume.
+      array_field("sac_row", kOptional, sac_row_.updates, sac_row_.critic_loss, sac_row_.actor_loss, sac_row_.entropy,
+                  sac_row_.batch_reward),
+      array_field("reward_norm", true, r_shift_, r_scale_),
+      rng_field("action_rng", action_rng_),
+      rng_field("sample_rng", sample_rng_),
+      rng_field("agent_rng", agent_->rng()),
+  };
+}
+
 double Loop::last_evaluated_success() const {
   std::ifstream in(run_.metrics());
   std::string line;
@@ -906,30 +969,7 @@ void Loop::write_checkpoint(const fs::path& tmp) {
   a.write("torch_rng", at::detail::getDefaultCPUGenerator().get_state());
   reward::save_archive_file(a, (tmp / "state.pt").string());
   json j;
-  j["step"] = step_;
-  j["episode"] = episode_;
-  j["sessions"] = sessions_;
-  j["queries_spent"] = queries_spent_;
-  j["queries_failed"] = queries_failed_;
-  j["budget_used"] = budget_used_;
-  j["truth_total"] = truth_total_;
-  j["truth_correct"] = truth_correct_;
-  j["metric_rows"] = metric_rows_;
-  j["session_rows"] = session_rows_;
-  j["next_save"] = next_save_;
-  j["class_counts"] = class_counts_;
-  j["failures"] = failures_;
-  j["labels"] = rated_labels_;
-  j["reward_acc"] = std::isnan(reward_acc_) ? json(nullptr) : json(reward_acc_);
-  j["fit_passes"] = fit_passes_;
-  j["phase_s"] = {phase_s_.session, phase_s_.fit, phase_s_.relabel, phase_s_.eval};
-  j["wall_s"] = wall_before_ + std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-  j["row"] = {row_episodes_, row_successes_, row_learned_, row_true_};
-  j["sac_row"] = {sac_row_.updates, sac_row_.critic_loss, sac_row_.actor_loss, sac_row_.entropy, sac_row_.batch_reward};
-  j["reward_norm"] = {r_shift_, r_scale_};
-  j["action_rng"] = rng_text(action_rng_);
-  j["sample_rng"] = rng_text(sample_rng_);
-  j["agent_rng"] = rng_text(agent_->rng());
+  for (const auto& field : checkpoint_fields()) j[field.key] = field.save();
   write_file_atomic((tmp / "state.json").string(), j.dump(1) + "\n");
   // Swap in atomically: latest is always a complete checkpoint (or .old is, during the swap).
   fs::remove_all(old);
@@ -960,7 +1000,18 @@ void Loop::load_checkpoint(const fs::path& dir) {
       keep_frame(slot, chw.data());
     }
   }
-  rated_labels_ = j["labels"].get<std::vector<int64_t>>();
+  for (const auto& field : checkpoint_fields()) {
+    const std::string where = (dir / "state.json").string() + ": \"" + field.key + "\"";
+    if (!j.contains(field.key)) {
+      if (field.required) throw Error(where + " is missing (not a checkpoint of erlvlm?)");
+      continue;
+    }
+    try {
+      field.load(j[field.key]);
+    } catch (const json::exception& e) {
+      throw Error(where + " has the wrong type (" + e.what() + ")");
+    }
+  }
   const int64_t m = static_cast<int64_t>(rated_labels_.size());
   // A resume may raise max_feedback (the dataset is allocated at the new budget), or lower it
   // to no fewer answers than the dataset already holds.
@@ -987,41 +1038,6 @@ void Loop::load_checkpoint(const fs::path& dir) {
     at::Generator gen = at::detail::getDefaultCPUGenerator();  // a handle on the global generator
     gen.set_state(g);
   }
-  step_ = j["step"];
-  episode_ = j["episode"];
-  sessions_ = j["sessions"];
-  queries_spent_ = j["queries_spent"];
-  queries_failed_ = j["queries_failed"];
-  budget_used_ = j["budget_used"];
-  truth_total_ = j["truth_total"];
-  truth_correct_ = j["truth_correct"];
-  metric_rows_ = j["metric_rows"];
-  session_rows_ = j.value("session_rows", int64_t{0});  // older checkpoints: no sessions.csv
-  next_save_ = j["next_save"];
-  class_counts_ = j["class_counts"].get<std::vector<int64_t>>();
-  failures_ = j["failures"].get<std::map<std::string, int64_t>>();
-  reward_acc_ = j["reward_acc"].is_null() ? NAN : j["reward_acc"].get<double>();
-  fit_passes_ = j.value("fit_passes", int64_t{0});
-  if (j.contains("phase_s"))
-    phase_s_ = {j["phase_s"][0], j["phase_s"][1], j["phase_s"][2], j["phase_s"][3]};
-  wall_before_ = j["wall_s"];
-  row_episodes_ = j["row"][0];
-  row_successes_ = j["row"][1];
-  row_learned_ = j["row"][2];
-  row_true_ = j["row"][3];
-  if (j.contains("sac_row")) {  // checkpoints from before the SAC columns have none: that row's means start here
-    const auto& sr = j["sac_row"];
-    sac_row_.updates = sr[0];
-    sac_row_.critic_loss = sr[1];
-    sac_row_.actor_loss = sr[2];
-    sac_row_.entropy = sr[3];
-    sac_row_.batch_reward = sr[4];
-  }
-  r_shift_ = j["reward_norm"][0];
-  r_scale_ = j["reward_norm"][1];
-  rng_from_text(action_rng_, j["action_rng"]);
-  rng_from_text(sample_rng_, j["sample_rng"]);
-  rng_from_text(agent_->rng(), j["agent_rng"]);
 }
 
 void Loop::write_start_files(bool replace) {
