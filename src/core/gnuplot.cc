@@ -26,7 +26,9 @@ std::string gnuplot_text(const std::string& text) {
   return out + "'";
 }
 
-void run_gnuplot(const std::string& dir, const std::string& script) {
+void run_gnuplot(const std::string& dir_arg, const std::string& script) {
+  // Absolute: the spawn changes directory before it opens the log.
+  const std::string dir = fs::absolute(dir_arg).string();
   const std::string log = (fs::path(dir) / "gnuplot.log").string();
   posix_spawn_file_actions_t actions;
   posix_spawn_file_actions_init(&actions);

@@ -149,6 +149,11 @@ TEST(Report, NothingInARunDirectoryRunsAsCode) {
   for (const auto& f : files) EXPECT_TRUE(fs::exists(f)) << f;
   EXPECT_TRUE(fs::exists(out / "success_rate.png"));
   EXPECT_TRUE(fs::exists(out / "expert_reward.png"));
+  // Paths relative to the working directory, as the README's `erlvlm report runs/quick` gives them.
+  fs::current_path(root);
+  EXPECT_NO_THROW(write_report({run.filename().string()}, "relative/report"));
+  fs::current_path(cwd);
+  EXPECT_TRUE(fs::exists(root / "relative/report/success_rate.png"));
   for (const auto& e : fs::recursive_directory_iterator(root)) EXPECT_NE(e.path().filename(), "PWNED") << e.path();
   EXPECT_FALSE(fs::exists("PWNED"));
   EXPECT_FALSE(fs::exists("/tmp/PWNED"));
