@@ -16,17 +16,13 @@
 #include <thread>
 #include <typeinfo>
 
+#include "../common/scratch_dir.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::hostile {
 
 // An empty folder of its own under the temporary directory.
-inline std::string fresh_dir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / ("erlvlm_hostile_" + name);
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir.string();
-}
+inline std::string fresh_dir(const std::string& name) { return testing::scratch_dir("hostile_" + name); }
 
 inline std::string make_fifo(const std::string& path) {
   std::filesystem::remove(path);

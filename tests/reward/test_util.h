@@ -6,16 +6,11 @@
 #include <functional>
 #include <string>
 
+#include "../common/scratch_dir.h"
 #include "erlvlm/core/error.h"
 
 namespace erlvlm::testing {
 
-inline std::string scratch_dir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() / ("erlvlm_test_" + name);
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir.string();
-}
 
 // Runs f, expects an erlvlm::Error whose message contains every `parts`; returns the message.
 inline std::string expect_error(const std::function<void()>& f, std::initializer_list<std::string> parts) {
