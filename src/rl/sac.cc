@@ -107,12 +107,12 @@ SacAgent::SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& s, ui
   torch::manual_seed(seed);
   actor_ = Actor(obs_dim, action_dim, s.hidden, s.hidden_layers, s.log_std_min, s.log_std_max);
   log_alpha_ = torch::full({1}, std::log(s.init_temperature)).requires_grad_(true);
-  auto adam = [&](std::vector<torch::Tensor> p) {
-    return std::make_unique<torch::optim::Adam>(
-        std::move(p), torch::optim::AdamOptions(s.lr).betas(std::make_tuple(0.9, 0.999)));
+  auto adam = [&](std::vector<torch::Tensor> p, double lr) {
+    return std::make_unique<torch::optim::Adam>(std::move(p),
+                                                torch::optim::AdamOptions(lr).betas(std::make_tuple(0.9, 0.999)));
   };
-  actor_opt_ = adam(actor_->parameters());
-  alpha_opt_ = adam({log_alpha_});
+  actor_opt_ = adam(actor_->parameters(), s.lr);
+  alpha_opt_ = adam({log_alpha_}, s.alpha_lr);
   reset_critic();
   gradients_ = std::make_unique<SacGradients>();
 }

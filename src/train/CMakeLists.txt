@@ -1,9 +1,12 @@
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(ZSTD REQUIRED IMPORTED_TARGET libzstd)
 
-add_library(erlvlm_train STATIC schema.cc report.cc frame_store.cc run_dir.cc loop.cc)
+add_library(erlvlm_train STATIC
+  schema.cc report.cc frame_store.cc run_dir.cc settings.cc checkpoint_state.cc metrics_table.cc  # no torch
+  step_store.cc step_rewards.cc feedback.cc evaluation.cc loop.cc)
 target_link_libraries(erlvlm_train PUBLIC erlvlm_rl erlvlm_reward erlvlm_env erlvlm_teacher erlvlm_core
                                    PRIVATE PkgConfig::ZSTD)
-# loop.cc is the module's only libtorch file: it reuses the rl module's precompiled torch header.
-set_source_files_properties(schema.cc report.cc frame_store.cc run_dir.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+# The libtorch files reuse the rl module's precompiled torch header.
+set_source_files_properties(schema.cc report.cc frame_store.cc run_dir.cc settings.cc checkpoint_state.cc metrics_table.cc
+                            PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 target_precompile_headers(erlvlm_train REUSE_FROM erlvlm_rl)

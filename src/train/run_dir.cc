@@ -97,6 +97,28 @@ fs::path RunDir::latest_checkpoint() const {
 
 bool RunDir::has_checkpoint() const { return fs::exists(latest_checkpoint() / "state.json"); }
 
+void RunDir::save_checkpoint(const std::function<void(const path&)>& write) const {
+  const path tmp = checkpoints() / ".tmp", latest = checkpoints() / "latest", old = checkpoints() / ".old";
+  try {
+    fs::remove_all(tmp);
+    fs::create_directories(tmp);
+    write(tmp);
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(tmp, ec);
+    throw;
+  }
+  fs::remove_all(old);
+  if (fs::exists(latest)) fs::rename(latest, old);
+  fs::rename(tmp, latest);
+  fs::remove_all(old);
+}
+
+void RunDir::remove_partial_checkpoint() const {
+  std::error_code ec;
+  fs::remove_all(checkpoints() / ".tmp", ec);
+}
+
 void truncate_lines(const fs::path& path, int64_t keep_lines, const fs::path& overflow) {
   if (!fs::exists(path)) return;
   std::ifstream in(path);

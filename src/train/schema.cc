@@ -23,6 +23,10 @@ ConfigSchema train_config_schema() {
       .add_int("num_seed_steps", 1000, "uniformly random actions at the start")
       .add_int("num_unsup_steps", 9000, "PEBBLE unsupervised steps (state-entropy reward) after the seed steps")
       .add_int("num_interact", 5000, "K: env steps between rating sessions")
+      .add_int("query_pool_episodes", 100,
+               "a session's segments come from the last this many finished episodes (never the "
+               "episode in progress nor an episode's last step), as in the authors' code; 0 = every "
+               "stored step")
       .add_int("reward_batch", 50, "N: segments (rl-vlm-f: pairs) rated per session")
       .add_int("max_feedback", 10000, "query budget of the run (segments or pairs asked); a resume may raise it")
       .add_int("segment", 1, "H: frames per rated segment (consecutive frames of one episode)")
@@ -54,7 +58,8 @@ ConfigSchema train_config_schema() {
       .add_int("sac.hidden", 256, "SAC actor/critic hidden width")
       .add_int("sac.layers", 3, "SAC hidden layers")
       .add_int("sac.batch_size", 512, "SAC batch size")
-      .add_double("sac.lr", 3e-4, "SAC learning rate (actor, critic, temperature)")
+      .add_double("sac.lr", 3e-4, "SAC learning rate of the actor and the critic")
+      .add_double("sac.alpha_lr", 1e-4, "SAC learning rate of the temperature (PEBBLE's and the authors' value)")
       .add_double("sac.init_temperature", 0.1, "SAC initial temperature")
       .add_bool("reward_normalize", false,
                 "standardise the learned reward over the replay buffer at each relabelling (mean 0, "
@@ -107,7 +112,8 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
                         "num_eval_episodes", "save_interval", "reset_update", "sac.hidden", "sac.layers",
                         "sac.batch_size", "knn_k", "reward_infer_batch"})
     check_positive(c, k);
-  for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity", "max_empty_sessions"})
+  for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity", "max_empty_sessions",
+                        "query_pool_episodes"})
     check_positive(c, k, 0);
   if (c.get_int("num_seed_steps") + c.get_int("num_unsup_steps") < 1)
     throw Error("num_seed_steps + num_unsup_steps must be >= 1 (the first rating session needs stored steps)");

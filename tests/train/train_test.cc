@@ -805,6 +805,29 @@ TEST(Train, ResumeFromACheckpointBetweenRowsGivesTheSameRows) {
   EXPECT_EQ(metrics_without_time(killed), metrics_without_time(whole));
 }
 
+// A stop request (Python's KeyboardInterrupt, a signal) finishes the episode in progress and
+// saves a checkpoint there; the resumed run is the uninterrupted one.
+TEST(Train, AStopRequestCheckpointsAtTheEpisodesEndAndResumes) {
+  fs::path whole = scratch("stop-whole"), stopped = scratch("stop-requested");
+  const auto o = tiny({"method=erl-vlm", "save_interval=1000"});
+  train(whole, o);
+  TrainOptions opts;
+  opts.run_dir = stopped.string();
+  opts.show_progress = false;
+  int polls = 0;
+  opts.should_stop = [&] { return ++polls > 120; };  // asked before step 120
+  const TrainResult r = run_training(resolve_train_config({}, o), opts);
+  EXPECT_TRUE(r.stopped);
+  EXPECT_EQ(r.steps, 150);  // the end of the third 50-step episode
+  EXPECT_EQ(nlohmann::json::parse(read_file((stopped / "checkpoints/latest/state.json").string()))["step"], 150);
+  EXPECT_FALSE(fs::exists(stopped / "expert_reward.csv"));  // written by a finished run only
+  const TrainResult rest = train(stopped, o, true);
+  EXPECT_FALSE(rest.stopped);
+  EXPECT_EQ(rest.steps, 300);
+  EXPECT_EQ(metrics_without_time(stopped), metrics_without_time(whole));
+  EXPECT_EQ(lines_of(stopped / "ratings.jsonl"), lines_of(whole / "ratings.jsonl"));
+}
+
 // A run whose metrics.csv an earlier version wrote (without the newest columns, which are only
 // ever added at the end) resumes: its rows keep their values, with empty cells for the new
 // columns. A file with other columns is refused, untouched.

@@ -17,7 +17,8 @@ namespace erlvlm::rl {
 struct SacSettings {
   int64_t hidden = 256;
   int64_t hidden_layers = 3;
-  double lr = 3e-4;            // actor, critic and temperature
+  double lr = 3e-4;            // actor and critic
+  double alpha_lr = 1e-4;      // the temperature (PEBBLE's and ERL-VLM's sac.yaml)
   double init_temperature = 0.1;
   bool learnable_temperature = true;
   double discount = 0.99;

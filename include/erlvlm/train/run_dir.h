@@ -5,6 +5,7 @@
 // that holds other things (a dataset, a user's files), and a resume takes one with config.yaml.
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <string>
 
 namespace erlvlm::train {
@@ -46,6 +47,12 @@ class RunDir {
   // The newest complete checkpoint: checkpoints/latest, or .old while a save swapped them.
   path latest_checkpoint() const;
   bool has_checkpoint() const;
+  // Writes a checkpoint with `write(folder)` into checkpoints/.tmp, then swaps it in as latest:
+  // latest is always a complete checkpoint (or .old is, during the swap). When `write` throws (a
+  // full disk), the partial checkpoint is removed and the last complete one stays.
+  void save_checkpoint(const std::function<void(const path&)>& write) const;
+  // A resume of a run stopped before its first checkpoint: drops a partial one.
+  void remove_partial_checkpoint() const;
 
  private:
   RunDir(path root, int lock_fd, bool created) : root_(std::move(root)), lock_fd_(lock_fd), created_(created) {}

@@ -15,6 +15,7 @@
 // dataset in the foundation's format; preferences.jsonl for rl-vlm-f), answers/ (the teacher's
 // answer store), checkpoints/latest/, expert_reward.csv, run.json.
 #include <cstdint>
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -40,6 +41,9 @@ struct TrainOptions {
   bool show_progress = true;
   // Testing: stop (as if killed) once this step is reached; 0 = never.
   int64_t stop_after_step = 0;
+  // Polled before every step; once it returns true the loop finishes the episode in progress,
+  // saves a checkpoint and returns with `stopped` set (a later resume goes on from there).
+  std::function<bool()> should_stop;
 };
 
 struct TrainResult {
@@ -48,6 +52,7 @@ struct TrainResult {
   int64_t queries_spent = 0;
   int64_t ratings = 0;
   double wall_s = 0;
+  bool stopped = false;  // by should_stop, before num_train_steps
 };
 
 // Runs (or resumes) the loop. A fresh run refuses a run directory that already holds a run;

@@ -1,0 +1,336 @@
+#include "feedback.h"
+
+#include <cmath>
+#include <cstdio>
+#include <sstream>
+
+#include "erlvlm/core/error.h"
+#include "erlvlm/core/system.h"
+#include "erlvlm/reward/config.h"
+#include "erlvlm/reward/trainer.h"
+
+namespace erlvlm::train {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+namespace {
+
+std::string optimizer_bytes(torch::optim::Optimizer& opt) {
+  torch::serialize::OutputArchive a;
+  opt.save(a);
+  std::ostringstream s;
+  a.save_to(s);
+  return s.str();
+}
+
+void optimizer_from_bytes(torch::optim::Optimizer& opt, const std::string& bytes) {
+  if (bytes.empty()) return;
+  torch::serialize::InputArchive a;
+  std::istringstream s(bytes);
+  a.load_from(s);
+  opt.load(a);
+}
+
+}  // namespace
+
+std::vector<int64_t> sample_segment_ends(const StepStore& store, int64_t stored_steps, int64_t finished_episodes,
+                                         const QueryPool& pool, int64_t count, std::mt19937_64& rng) {
+  const int64_t cap = store.capacity();
+  const auto whole_segment = [&](int64_t s) { return store.info(s).episode_step >= pool.segment - 1; };
+  const auto in_pool = [&](int64_t s) {
+    const int64_t e = store.info(s).episode;
+    if (e >= finished_episodes || e < finished_episodes - pool.pool_episodes || !whole_segment(s)) return false;
+    // An episode's last step: the next slot holds another episode or nothing yet.
+    const int64_t next = (s + 1) % cap;
+    return (s + 1 < stored_steps || stored_steps == cap) && store.info(next).episode == e;
+  };
+  int64_t pooled = 0, whole = 0;
+  for (int64_t s = 0; s < stored_steps; ++s) {
+    whole += whole_segment(s);
+    if (pool.pool_episodes > 0) pooled += in_pool(s);
+  }
+  if (whole == 0) throw Error("no stored segment of " + std::to_string(pool.segment) + " steps to rate yet");
+  const std::function<bool(int64_t)> valid = pooled > 0 ? std::function<bool(int64_t)>(in_pool) : whole_segment;
+  std::uniform_int_distribution<int64_t> pick(0, stored_steps - 1);
+  std::vector<int64_t> ends;
+  while (static_cast<int64_t>(ends.size()) < count) {
+    const int64_t s = pick(rng);
+    if (valid(s)) ends.push_back(s);
+  }
+  return ends;
+}
+
+Feedback::Feedback(const Config& config, const LoopSettings& settings, const RunDir& run, StepStore& store,
+                   reward::RewardEnsemble& ensemble)
+    : config_(config), settings_(settings), run_(run), store_(store), ensemble_(ensemble) {
+  sample_rng_.seed(derive_seed(settings_.seed, Stream::SegmentSampling));
+  class_counts_.assign(settings_.preferences() ? 3 : settings_.num_ratings, 0);
+  const int64_t budget = std::max<int64_t>(1, settings_.schedule.max_feedback);
+  const int64_t S = settings_.image_size;
+  frames_ = torch::zeros({budget, settings_.segment, 3, S, S}, torch::kUInt8);
+  if (settings_.preferences()) second_frames_ = torch::zeros_like(frames_);
+
+  Config tc = config_;
+  tc.set("teacher.cache_dir", run_.answers().string(), "run directory");
+  if (tc.get_string("teacher.kind") != "synthetic") vlm_teacher_ = teacher::make_teacher(tc);
+  Config gt = config_;
+  gt.set("teacher.kind", "synthetic", "ground truth");
+  gt.set("teacher.label_from", "progress", "ground truth");
+  gt.set("teacher.accuracy", "1.0", "ground truth");
+  gt.set("teacher.confusion", "[]", "ground truth");
+  truth_ = teacher::make_teacher(gt);
+}
+
+fs::path Feedback::answers_file() const { return settings_.preferences() ? run_.preferences() : run_.ratings(); }
+
+teacher::Teacher& Feedback::teacher_for_session(std::unique_ptr<teacher::Teacher>& synthetic) {
+  if (vlm_teacher_) return *vlm_teacher_;
+  Config tc = config_;
+  tc.set("teacher.seed", std::to_string(session_teacher_seed(settings_.teacher_seed, sessions_)), "session");
+  synthetic = teacher::make_teacher(tc);
+  return *synthetic;
+}
+
+teacher::Segment Feedback::segment_at(int64_t end) {
+  teacher::Segment seg;
+  double ret = 0;
+  const int64_t cap = store_.capacity();
+  for (int64_t h = settings_.segment - 1; h >= 0; --h) {
+    const int64_t slot = (end - h + cap) % cap;
+    const StepInfo info = store_.info(slot);
+    seg.frames.push_back(store_.image(slot));
+    seg.progress.push_back(info.progress);
+    seg.success.push_back(info.success);
+    ret += info.true_reward;
+  }
+  seg.env_return = ret;
+  return seg;
+}
+
+template <typename Answer>
+bool Feedback::count_answer(const Answer& a) {
+  ++queries_spent_;
+  if (a.counted_against_budget) ++budget_used_;
+  if (a.ok()) return true;
+  ++queries_failed_;
+  ++failures_[teacher::failure_name(a.failure)];
+  return false;
+}
+
+json Feedback::keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest) {
+  const int64_t H = settings_.segment, frame_bytes = store_.frame_bytes();
+  json paths = json::array();
+  for (int64_t h = 0; h < H; ++h) {
+    char name[64];
+    std::snprintf(name, sizeof name, "images/%06lld_%s%02lld.png", static_cast<long long>(row), tag.c_str(),
+                  static_cast<long long>(h));
+    save_png((run_.root() / name).string(), seg.frames[h]);
+    paths.push_back(name);
+    image_to_chw(seg.frames[h], settings_.image_size, dest.data_ptr<uint8_t>() + (row * H + h) * frame_bytes);
+  }
+  return paths;
+}
+
+void Feedback::run_session(int64_t step, int64_t stored_steps, int64_t finished_episodes) {
+  const int64_t ask = settings_.schedule.queries_to_ask(queries_spent_);
+  if (ask <= 0) return;
+  const QueryPool pool{settings_.segment, settings_.query_pool_episodes};
+  const int64_t segments = settings_.preferences() ? 2 * ask : ask;
+  const auto ends = sample_segment_ends(store_, stored_steps, finished_episodes, pool, segments, sample_rng_);
+  if (settings_.preferences())
+    preference_session(step, ends);
+  else
+    rating_session(step, ends);
+  ++sessions_;
+}
+
+template <typename Answer, typename Describe>
+void Feedback::keep_answers(const std::vector<Answer>& answers, int64_t step, const fs::path& file, Describe&& describe) {
+  std::string lines;
+  for (size_t i = 0; i < answers.size(); ++i) {
+    if (!count_answer(answers[i])) continue;
+    json j;
+    const int64_t label = describe(i, static_cast<int64_t>(labels_.size()), j);
+    j["step"] = step;
+    lines += j.dump() + "\n";
+    labels_.push_back(label);
+    ++class_counts_[label < 0 ? class_counts_.size() - 1 : static_cast<size_t>(label)];
+  }
+  // Persisted before any fit: a crash after this point loses no answer.
+  append_text(file, lines);
+  check_usable_answers(answers, step);
+}
+
+void Feedback::rating_session(int64_t step, const std::vector<int64_t>& ends) {
+  std::vector<teacher::Segment> segs;
+  for (auto e : ends) segs.push_back(segment_at(e));
+  std::unique_ptr<teacher::Teacher> synthetic;
+  teacher::Teacher& t = teacher_for_session(synthetic);
+  const auto answers = t.rate(segs);
+  const auto truths = truth_->rate(segs);
+  keep_answers(answers, step, run_.ratings(), [&](size_t i, int64_t row, json& j) {
+    const int rating = *answers[i].rating;
+    j["frames"] = keep_segment(segs[i], row, "", frames_);
+    j["rating"] = rating;
+    j["teacher"] = t.name();
+    if (!answers[i].analysis().empty()) j["text"] = answers[i].analysis();
+    j["progress"] = segs[i].progress.back();
+    if (truths[i].ok()) {
+      j["true_rating"] = *truths[i].rating;
+      ++truth_total_;
+      truth_correct_ += *truths[i].rating == rating;
+    }
+    return static_cast<int64_t>(rating);
+  });
+}
+
+void Feedback::preference_session(int64_t step, const std::vector<int64_t>& ends) {
+  std::vector<teacher::Segment> first, second;
+  for (size_t i = 0; i + 1 < ends.size(); i += 2) {
+    first.push_back(segment_at(ends[i]));
+    second.push_back(segment_at(ends[i + 1]));
+  }
+  std::unique_ptr<teacher::Teacher> synthetic;
+  teacher::Teacher& t = teacher_for_session(synthetic);
+  const auto answers = t.compare(first, second);
+  // Ground truth: the higher final progress (success first), as the synthetic teacher.
+  const auto score = [](const teacher::Segment& s) { return s.success.back() ? 2.0 : s.progress.back(); };
+  keep_answers(answers, step, run_.preferences(), [&](size_t i, int64_t row, json& j) {
+    const int preference = *answers[i].preference;
+    j["frames_a"] = keep_segment(first[i], row, "a", frames_);
+    j["frames_b"] = keep_segment(second[i], row, "b", second_frames_);
+    j["preference"] = preference;
+    j["teacher"] = t.name();
+    const double sa = score(first[i]), sb = score(second[i]);
+    const int truth = sa == sb ? -1 : (sa > sb ? 0 : 1);
+    j["true_preference"] = truth;
+    if (truth >= 0 && preference >= 0) {
+      ++truth_total_;
+      truth_correct_ += truth == preference;
+    }
+    return static_cast<int64_t>(preference);
+  });
+}
+
+template <typename Answer>
+void Feedback::check_usable_answers(const std::vector<Answer>& answers, int64_t step) {
+  std::map<std::string, int64_t> failed;
+  for (const auto& a : answers)
+    if (!a.ok()) ++failed[teacher::failure_name(a.failure)];
+  int64_t total = 0;
+  std::string kinds;
+  for (const auto& [name, n] : failed) total += n, kinds += (kinds.empty() ? "" : ", ") + name + " x" + std::to_string(n);
+  if (answers.empty() || total < static_cast<int64_t>(answers.size())) {
+    empty_sessions_ = 0;
+    return;
+  }
+  ++empty_sessions_;
+  const std::string what = "the feedback session at step " + std::to_string(step) + " got no usable answer (" +
+                           std::to_string(answers.size()) + " queries failed: " + kinds + ")";
+  const int64_t limit = settings_.max_empty_sessions;
+  if (limit > 0 && empty_sessions_ >= limit)
+    throw Error(what + ", the " + std::to_string(empty_sessions_) + "th in a row: stopping (max_empty_sessions=" +
+                std::to_string(limit) + "); fix the teacher, then resume with --resume " + run_.root().string());
+  std::fprintf(stderr, "\nerlvlm: warning: %s; the reward learns nothing from it\n", what.c_str());
+}
+
+int64_t Feedback::fit() {
+  const int64_t m = answers();
+  if (m == 0) return 0;
+  reward::FitSettings fit_settings = reward::fit_settings_from(config_);
+  fit_settings.seed = session_fit_seed(settings_.seed, sessions_);
+  reward::RewardTrainer trainer(ensemble_, fit_settings);
+  optimizer_from_bytes(trainer.optimizer(), reward_opt_);
+  int64_t passes = 0;
+  if (settings_.preferences()) {
+    int usable = 0;
+    for (auto p : labels_) usable += p >= 0;
+    if (usable > 0) {
+      auto summary = trainer.fit_preferences(frames_.slice(0, 0, m), second_frames_.slice(0, 0, m), labels_);
+      reward_acc_ = summary.last().accuracy;
+      fit_passes_ = passes = static_cast<int64_t>(summary.passes.size());
+    }
+  } else {
+    reward::RatedSegments data;
+    data.frames = frames_.slice(0, 0, m);
+    data.labels = labels_;
+    data.num_classes = settings_.num_ratings;
+    auto summary = trainer.fit(data);
+    reward_acc_ = summary.last().accuracy;
+    fit_passes_ = passes = static_cast<int64_t>(summary.passes.size());
+  }
+  reward_opt_ = optimizer_bytes(trainer.optimizer());
+  return passes;
+}
+
+double Feedback::teacher_accuracy() const {
+  return truth_total_ ? static_cast<double>(truth_correct_) / static_cast<double>(truth_total_) : NAN;
+}
+
+std::vector<std::string> Feedback::class_names() const {
+  if (settings_.preferences()) return {"pref_first", "pref_second", "pref_unsure"};
+  std::vector<std::string> names;
+  for (size_t k = 0; k < class_counts_.size(); ++k) names.push_back("rated_" + std::to_string(k));
+  return names;
+}
+
+std::string Feedback::class_counts_text() const {
+  int64_t total = 0;
+  std::string counts;
+  for (size_t c = 0; c < class_counts_.size(); ++c) {
+    total += class_counts_[c];
+    counts += (c ? "/" : "") + std::to_string(class_counts_[c]);
+  }
+  return total > 0 ? " (" + counts + ")" : "";
+}
+
+std::vector<StateField> Feedback::checkpoint_fields() {
+  return {
+      plain_field("sessions", sessions_),
+      plain_field("queries_spent", queries_spent_),
+      plain_field("queries_failed", queries_failed_),
+      plain_field("budget_used", budget_used_),
+      plain_field("truth_total", truth_total_),
+      plain_field("truth_correct", truth_correct_),
+      plain_field("class_counts", class_counts_),
+      plain_field("failures", failures_),
+      plain_field("labels", labels_),
+      maybe_nan_field("reward_acc", reward_acc_),
+      plain_field("fit_passes", fit_passes_, kOptionalField),
+      rng_field("sample_rng", sample_rng_),
+  };
+}
+
+void Feedback::save(torch::serialize::OutputArchive& archive, const fs::path& dir) {
+  const int64_t rows = std::max<int64_t>(answers(), 1);
+  archive.write("rated_frames", frames_.slice(0, 0, rows).clone());
+  if (settings_.preferences()) archive.write("pref_b_frames", second_frames_.slice(0, 0, rows).clone());
+  ensemble_.save((dir / "reward").string());
+  write_file_atomic((dir / "reward_opt.bin").string(), reward_opt_);
+}
+
+void Feedback::load(torch::serialize::InputArchive& archive, const fs::path& dir) {
+  const int64_t m = answers();
+  // A resume may raise max_feedback (the dataset is allocated at the new budget), or lower it
+  // to no fewer answers than the dataset already holds.
+  if (m > frames_.size(0))
+    throw Error("cannot resume " + run_.root().string() + ": its dataset holds " + std::to_string(m) +
+                " answers, more than max_feedback=" + std::to_string(settings_.schedule.max_feedback));
+  torch::Tensor f;
+  archive.read("rated_frames", f);
+  if (m > 0) frames_.slice(0, 0, m).copy_(f.slice(0, 0, m));
+  if (settings_.preferences()) {
+    archive.read("pref_b_frames", f);
+    if (m > 0) second_frames_.slice(0, 0, m).copy_(f.slice(0, 0, m));
+  }
+  const bool bf16 = ensemble_.inference_bf16();
+  ensemble_ = reward::RewardEnsemble::load((dir / "reward").string());
+  ensemble_.set_inference_bf16(bf16);
+  reward_opt_ = read_file((dir / "reward_opt.bin").string());
+}
+
+void Feedback::restore_budget_used() {
+  if (vlm_teacher_) vlm_teacher_->restore_budget_used(budget_used_);
+}
+
+}  // namespace erlvlm::train

@@ -1,0 +1,70 @@
+#pragma once
+// The loop's settings, typed: read once from a resolved Config (train_config_schema) so that the
+// loop never looks a key up by name. A resume reads them again from the config it was given
+// (it may lengthen the schedule, raise the budget, change evaluation).
+#include <cstdint>
+#include <string>
+
+#include "erlvlm/core/config.h"
+#include "erlvlm/rl/sac.h"
+
+namespace erlvlm::train {
+
+enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward };
+Method method_from(const std::string& name);
+
+// The run's random streams, each from its own seed derived from the run's `seed`. The numbers
+// are the ones earlier versions used, so a run's streams (and results) stay as they were.
+enum class Stream : uint64_t { SeedActions = 1, SegmentSampling = 2, Agent = 3, RewardInit = 4, RewardFit = 5 };
+uint64_t derive_seed(uint64_t seed, Stream stream);
+// Each feedback session's fit and synthetic teacher have their own seed, so that a resumed run
+// hears the same answers and fits the same reward as an uninterrupted one.
+uint64_t session_fit_seed(uint64_t seed, int64_t session);
+int64_t session_teacher_seed(int64_t teacher_seed, int64_t session);
+uint64_t training_episode_seed(uint64_t seed, int64_t episode);
+uint64_t eval_episode_seed(uint64_t seed, int64_t episode);
+
+// Algorithm 1's schedule (PEBBLE's): seed steps, unsupervised steps, then a feedback session every
+// num_interact steps until max_feedback queries are spent.
+struct Schedule {
+  int64_t num_train_steps = 0, num_seed_steps = 0, num_unsup_steps = 0, num_interact = 1;
+  int64_t reward_batch = 0, max_feedback = 0, reset_update = 0, knn_k = 5;
+  bool reset_critic_each_session = false;
+
+  int64_t first_feedback_step() const { return num_seed_steps + num_unsup_steps; }
+  // The first session comes at first_feedback_step() for every method (env-reward relabels
+  // there); later ones only for a learned reward with budget left.
+  bool is_feedback_step(int64_t step, bool learned_reward, int64_t queries_spent) const;
+  // This session's queries: reward_batch, or what is left of max_feedback.
+  int64_t queries_to_ask(int64_t queries_spent) const;
+};
+
+struct LoopSettings {
+  Method method = Method::ErlVlm;
+  uint64_t seed = 0;
+  int64_t teacher_seed = 0;
+  Schedule schedule;
+  int64_t image_size = 0, segment = 1, num_ratings = 3;
+  int64_t query_pool_episodes = 0;  // 0: every stored step
+  int64_t max_empty_sessions = 0;
+  int64_t eval_frequency = 1, num_eval_episodes = 1, save_interval = 1;
+  bool eval_learned_return = true;
+  bool store_frames = true, compress_frames = false;
+  bool reward_normalize = false;
+  int64_t reward_infer_batch = 256;
+  bool reward_infer_bf16 = false;
+  double progress_goal = 0;
+  bool show_progress = true;
+  rl::SacSettings sac;
+
+  bool learned_reward() const { return method != Method::EnvReward; }
+  bool preferences() const { return method == Method::RlVlmF; }
+};
+
+LoopSettings loop_settings_from(const Config& config);
+
+// Ground-truth progress of a step, rescaled to [0, 1] between the episode's start value and
+// progress_goal (the synthetic teacher's and the plots' scale).
+double episode_progress(double progress, double start, double goal);
+
+}  // namespace erlvlm::train
