@@ -4,5 +4,5 @@
 # The task keys repeat configs/drawer-open.yaml (a file extends one base: the quick schedule).
 extends: quick.yaml
 task: drawer-open
-task_description: "The drawer is opened."
+task_description: "open the drawer"   # ERL-VLM's (vlm_query_metaworld.py)
 progress_goal: 0.16           # progress is the drawer opening in m; success ~0.13 and beyond

@@ -3,7 +3,7 @@ extends: paper.yaml
 task: drawer-open
 init: fixed
 camera: ""
-task_description: "The drawer is opened."
+task_description: "open the drawer"   # ERL-VLM's (vlm_query_metaworld.py)
 progress_goal: 0.16           # progress is the drawer opening in m; success ~0.13 and beyond
 teacher:
   accuracy: 0.65

@@ -4,5 +4,5 @@
 # The task keys repeat configs/soccer.yaml (a file extends one base: the quick schedule).
 extends: quick.yaml
 task: soccer
-task_description: "The soccer ball is in the goal."
+task_description: "place the soccer ball so that it lies inside the goal"   # ERL-VLM's (vlm_query_metaworld.py)
 progress_goal: 0.0            # progress is -(ball-to-goal distance)

@@ -4,5 +4,5 @@
 # The task keys repeat configs/sweep-into.yaml (a file extends one base: the quick schedule).
 extends: quick.yaml
 task: sweep-into
-task_description: "The green cube is in the hole."
+task_description: "place the green cube so that it lies on the square hole"   # ERL-VLM's (vlm_query_metaworld.py)
 progress_goal: 0.0            # progress is -(cube-to-hole distance): 0 when done

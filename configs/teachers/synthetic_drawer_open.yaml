@@ -10,4 +10,4 @@ teacher:
   seed: 0
 num_ratings: 3
 rating_labels: [Bad, Average, Good]
-task_description: "The drawer is opened."
+task_description: "open the drawer"

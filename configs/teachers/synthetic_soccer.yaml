@@ -10,4 +10,4 @@ teacher:
   seed: 0
 num_ratings: 3
 rating_labels: [Bad, Average, Good]
-task_description: "The soccer ball is in the goal."
+task_description: "place the soccer ball so that it lies inside the goal"

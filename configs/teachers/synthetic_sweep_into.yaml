@@ -10,4 +10,4 @@ teacher:
   seed: 0
 num_ratings: 3
 rating_labels: [Bad, Average, Good]
-task_description: "The green cube is in the hole."
+task_description: "place the green cube so that it lies on the square hole"

@@ -505,6 +505,9 @@ void Loop::write_start_files(bool replace) {
            {"init", config_.get_string("init")},
            {"camera", config_.get_string("camera").empty() ? config_.get_string("task") + "-v2" : config_.get_string("camera")},
            {"method", config_.get_string("method")},
+           // The paper's images are of MetaWorld's meshes (assets=metaworld:DIR); the builtin
+           // scenes are the project's own approximation of them.
+           {"scene", config_.get_string("assets") == "builtin" ? "builtin (not the paper's scene)" : config_.get_string("assets")},
            {"seed", settings_.seed},
            {"task_description", config_.get_string("task_description")},
            {"rating_labels", teacher::resolve_labels(config_)},

@@ -206,8 +206,13 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     write_file_atomic((out / "summary.csv").string(), summary);
     files.push_back((out / "summary.csv").string());
     const bool grouped = groups.size() > 1;
-    gp += std::string("set output 'success_rate.png'\n"
-                      "set title 'Evaluation success rate (deterministic policy)'\nset xlabel 'env steps'\n"
+    const bool builtin_scene = std::any_of(runs.begin(), runs.end(), [](const Run& r) {
+      return r.info.contains("scene") && r.info["scene"].is_string() && r.info["scene"].get<std::string>().rfind("builtin", 0) == 0;
+    });
+    gp += std::string("set output 'success_rate.png'\n") +
+          (builtin_scene ? "set title 'Evaluation success rate (deterministic policy; builtin scenes, not the paper''s)'\n"
+                         : "set title 'Evaluation success rate (deterministic policy)'\n") +
+          std::string("set xlabel 'env steps'\n"
                       "set ylabel 'success rate'\nset yrange [-0.02:1.02]\n") + (grouped ? "set key below\n" : "") + "plot ";
     std::vector<std::string> parts;
     for (size_t gi = 0; gi < groups.size(); ++gi) {

@@ -122,6 +122,13 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
                 std::to_string(c.get_int("max_episode_steps")) + ")");
   if (method != "env-reward" && c.get_string("reward_net") != "cnn")
     throw Error("reward_net=" + c.get_string("reward_net") + ": erlvlm train learns from images (reward_net=cnn)");
+  // The prompts embed the description as an instruction ("performing the task {task}. ...",
+  // RL-VLM-F's "The goal is to {task}."): a sentence of its own reads "The goal is to The drawer
+  // is opened.".
+  const std::string& description = c.get_string("task_description");
+  if (method != "env-reward" && !description.empty() && description.back() == '.')
+    throw Error("task_description \"" + description + "\" is a sentence: the prompts embed it as an instruction "
+                "(\"the task {task}\", \"The goal is to {task}\"), e.g. \"open the drawer\"; drop the final period");
   if (method != "env-reward" && c.get_int("image_size") < 47)
     throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(c.get_int("image_size")));
   // Batches are drawn with replacement, so a short run's small buffer is fine; past this bound a

@@ -39,7 +39,7 @@ fs::path scratch(const std::string& name) {
 
 // Tiny: 48 px, 50-step episodes, 300 steps, small nets, a budget of 24 queries.
 std::vector<std::string> tiny(std::vector<std::string> extra = {}) {
-  std::vector<std::string> o = {"task=sweep-into", "task_description=The green cube is in the hole.",
+  std::vector<std::string> o = {"task=sweep-into", "task_description=place the green cube so that it lies on the square hole",
                                 "image_size=48", "max_episode_steps=50", "num_train_steps=300",
                                 "num_seed_steps=60", "num_unsup_steps=60", "num_interact=60", "reward_batch=10",
                                 "max_feedback=24", "eval_frequency=100", "num_eval_episodes=1",
@@ -114,6 +114,10 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
     return last[it - header.begin()];
   };
   EXPECT_EQ(col("step"), "300");
+  EXPECT_EQ(nlohmann::json::parse(read_file((dir / "run.json").string()))["scene"], "builtin (not the paper's scene)");
+  const fs::path report = dir / "report";
+  write_report({dir.string()}, report.string());
+  EXPECT_NE(read_file((report / "report.gp").string()).find("builtin scenes, not the paper"), std::string::npos);
   const long queries = std::stol(col("queries_spent"));
   const long ratings = std::stol(col("ratings"));
   EXPECT_LE(queries, 24);
@@ -206,6 +210,8 @@ TEST(Report, GroupsRunsByTaskAndMethod) {
                              fake_run("b1", "rbrl", {0.0, 0.0, 0.2, 0.4}), fake_run("b2", "rbrl", {0.0, 0.2, 0.2, 0.0})},
                             (root / "report").string());
   EXPECT_TRUE(fs::exists(root / "report" / "success_rate.png"));
+  // These runs name no scene; a run on the builtin scenes says it is not the paper's.
+  EXPECT_EQ(read_file((root / "report" / "report.gp").string()).find("not the paper"), std::string::npos);
   auto summary = lines_of(root / "report" / "summary.csv");
   ASSERT_EQ(summary.size(), 3u);
   // erl-vlm: finals 1.0 and 0.6 (mean 0.8, sd 0.283); last three 0.867 and 0.867; the mean
@@ -616,6 +622,7 @@ TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
   // The reward fit's settings fail when the config is read, not at the first rating session.
   expect_error([] { resolve_train_config({}, tiny({"softmax_temp=-1"})); }, "softmax_temp");
   expect_error([] { resolve_train_config({}, tiny({"reward_fit_precision=fp16"})); }, "reward_fit_precision");
+  expect_error([] { resolve_train_config({}, tiny({"task_description=The drawer is opened."})); }, "is a sentence");
   fs::path dir = scratch("bad-input");
   train(dir, tiny({"num_train_steps=100", "method=env-reward"}));
   const std::string config_before = read_file((dir / "config.yaml").string());
@@ -629,6 +636,53 @@ TEST(Train, BadInputIsOneClearLineAndNothingIsOverwritten) {
   for (const char* p : {"sweep-into-quick", "drawer-open-quick", "soccer-quick", "sweep-into", "drawer-open", "soccer"}) {
     auto c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + p + ".yaml"}, {});
     EXPECT_FALSE(c.get_string("task_description").empty()) << p;
+  }
+}
+
+// The paper presets resolve to the authors' settings (scripts/<task>/run_ERLVLM.sh,
+// vlm_query_metaworld.py, config/agent/sac.yaml; RL-VLM-F's run.sh and prompt.py).
+TEST(Presets, AreTheAuthors) {
+  struct Expected {
+    const char* preset;
+    const char* method;
+    int64_t num_ratings, reward_batch, num_interact, max_feedback, epochs, fit_batch;
+    double reward_lr;
+    const char* description;
+  };
+  const std::vector<Expected> table = {
+      {"sweep-into", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the green cube so that it lies on the square hole"},
+      {"drawer-open", "erl-vlm", 3, 50, 5000, 10000, 10, 512, 3e-4, "open the drawer"},
+      {"soccer", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the soccer ball so that it lies inside the goal"},
+      {"rl-vlm-f/sweep-into", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4,
+       "minimize the distance between the green cube and the hole"},
+      {"rl-vlm-f/drawer-open", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4, "open the drawer"},
+      {"rl-vlm-f/soccer", "rl-vlm-f", 3, 40, 4000, 20000, 5, 64, 1e-4, "move the soccer ball into the goal"},
+  };
+  for (const auto& e : table) {
+    const Config c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + e.preset + ".yaml"}, {});
+    SCOPED_TRACE(e.preset);
+    EXPECT_EQ(c.get_string("method"), e.method);
+    EXPECT_EQ(c.get_int("num_ratings"), e.num_ratings);
+    EXPECT_EQ(c.get_int("reward_batch"), e.reward_batch);
+    EXPECT_EQ(c.get_int("num_interact"), e.num_interact);
+    EXPECT_EQ(c.get_int("max_feedback"), e.max_feedback);
+    EXPECT_EQ(c.get_int("epochs"), e.epochs);
+    EXPECT_EQ(c.get_int("reward_train_batch"), e.fit_batch);
+    EXPECT_DOUBLE_EQ(c.get_double("reward_lr"), e.reward_lr);
+    EXPECT_EQ(c.get_string("task_description"), e.description);
+    // Shared by all: PEBBLE's schedule and SAC, ERL-VLM's query pool.
+    EXPECT_EQ(c.get_int("num_train_steps"), 1000000);
+    EXPECT_EQ(c.get_int("num_unsup_steps"), 9000);
+    EXPECT_EQ(c.get_int("num_seed_steps"), 1000);
+    EXPECT_EQ(c.get_int("query_pool_episodes"), 100);
+    EXPECT_EQ(c.get_int("image_size"), 224);
+    EXPECT_EQ(c.get_int("segment"), 1);
+    EXPECT_DOUBLE_EQ(c.get_double("sac.lr"), 3e-4);
+    EXPECT_DOUBLE_EQ(c.get_double("sac.alpha_lr"), 1e-4);
+    EXPECT_DOUBLE_EQ(c.get_double("sac.init_temperature"), 0.1);
+    EXPECT_EQ(c.get_int("sac.batch_size"), 512);
+    EXPECT_EQ(c.get_int("sac.hidden"), 256);
+    EXPECT_EQ(c.get_int("sac.layers"), 3);
   }
 }
 
