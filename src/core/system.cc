@@ -78,8 +78,7 @@ void keep_freed_memory_for_reuse() {
   mallopt(M_TOP_PAD, 64 << 20);
   // One arena for every thread: a thread's own arena lives in mmap'd 64 MB heaps that glibc
   // unmaps when they empty, so threads allocating large tensors (the reward model's per-core
-  // helpers, run_per_core) page-fault them afresh every time (measured with a thread per call:
-  // 1.5 M faults, 12 s of system time in a 30 s benchmark).
+  // helpers, run_per_core) page-fault them afresh every time (docs/LOG.md).
   mallopt(M_ARENA_MAX, 1);
 }
 

@@ -132,8 +132,8 @@ void SacAgent::reset_critic() {
 double SacAgent::alpha() const { return std::exp(log_alpha_.item<double>()); }
 
 void SacAgent::act(const float* obs, float* action, bool sample) {
-  // The same function as ActorImpl::forward, in plain loops: through torch's operators the
-  // batch-1 forward cost ~0.5 ms a step (per-operator overhead) for 0.14M multiply-adds.
+  // The same function as ActorImpl::forward, in plain loops: through torch's operators a
+  // batch-1 forward is per-operator overhead, not arithmetic (bench_rl).
   c10::InferenceMode guard;
   // One pass over the trunk as built (Linear, ReLU, ..., Linear), alternating two buffers.
   const float* x = obs;

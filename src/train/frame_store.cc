@@ -32,8 +32,8 @@ void CompressedFrames::put(int64_t slot, const uint8_t* frame) {
   auto* cctx = static_cast<ZSTD_CCtx*>(cctx_);
   // A prefix is referenced for one frame only, so it is set again each time; it is hashed
   // anew each time too (a ZSTD_CDict would keep its tables, but only the experimental API
-  // builds one that is surely raw content). Even so this takes ~0.13 ms a 224 px frame,
-  // less than the ~0.36 ms of compressing without it.
+  // builds one that is surely raw content). Even so it is faster than compressing without a
+  // prefix (bench_train's BM_CompressFrame).
   size_t n = ZSTD_CCtx_refPrefix(cctx, reference_.data(), reference_.size());
   if (!ZSTD_isError(n))
     n = ZSTD_compress2(cctx, scratch_.data(), scratch_.size(), frame, static_cast<size_t>(frame_bytes_));

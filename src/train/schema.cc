@@ -42,7 +42,7 @@ ConfigSchema train_config_schema() {
       .add_int("num_eval_episodes", 10, "E: episodes per evaluation (deterministic policy)")
       .add_bool("eval_learned_return", true,
                 "evaluation also renders each step and sums the learned reward (eval_return_learned); "
-                "false skips those renders (~6 ms a step at 224 px)")
+                "false skips those renders (bench_env's BM_Render)")
       .add_int("save_interval", 10000, "checkpoint at the first episode end after every this many steps")
       .add_int("replay_capacity", 0, "replay buffer slots (0 = num_train_steps)")
       .add_bool("store_frames", true,

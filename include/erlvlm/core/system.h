@@ -7,9 +7,9 @@
 namespace erlvlm {
 
 // Keeps freed memory in the process for reuse instead of returning it to the kernel.
-// On this kind of VM each fresh 4 KiB page costs ~13 us; libtorch frees and re-allocates
-// hundreds of MB per training step, so glibc's default (mmap for large blocks, trim on free)
-// made the reward-model step ~7x slower. Call once at the start of main().
+// Fresh pages are expensive on the VMs we run on, and libtorch frees and re-allocates hundreds
+// of MB per training step: with glibc's default (mmap for large blocks, trim on free) the
+// reward-model step was several times slower (docs/PERFORMANCE.md). Call once at the start of main().
 void keep_freed_memory_for_reuse();
 
 // Treats float and double values below the normal range (subnormals, < 1.2e-38 in float) as
@@ -18,8 +18,8 @@ void keep_freed_memory_for_reuse();
 // microcode assist, and SAC's Adam keeps them: a unit whose gradient is 0 sees its first moment
 // shrink by 0.9 a step into the subnormal range, where rounding holds it for good (0.9 x 4
 // times the smallest subnormal rounds back to 4 times it). After 2,500 steps of the sweep-into
-// preset 13-23% of a bias's moments were subnormal, and the loop's steps took 44-50 ms against
-// 41 with the flush (Intel VM; docs/TRAIN.md). Nothing computed here needs them. Call at the
+// preset 13-23% of a bias's moments were subnormal and the loop's steps were measurably slower
+// (docs/LOG.md). Nothing computed here needs them. Call at the
 // start of main(); reward::set_compute_threads also sets it on every OpenMP thread.
 void flush_subnormals_to_zero();
 

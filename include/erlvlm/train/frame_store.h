@@ -3,11 +3,11 @@
 //
 // The camera is fixed, so most of every frame repeats the first one (table, walls, the objects
 // at rest): each frame is compressed with the store's first frame as zstd's reference prefix
-// (the raw-content dictionary of `zstd --patch-from`), so only what moved is encoded. A
-// 224x224 MetaWorld frame (147 KB raw) then takes 0.03-8 KB instead of 17-23 KB on its own, and
-// decodes in ~17 us instead of ~130 us (docs/TRAIN.md); lossless either way. The reference's
-// 200,000-frame buffer (30 GB raw) thus fits in well under 2 GB, and relabelling reads frames
-// instead of re-rendering them (~6 ms each here).
+// (the raw-content dictionary of `zstd --patch-from`), so only what moved is encoded: a frame
+// takes a few KB instead of its 147 KB raw at 224 px, lossless, and decodes faster than one
+// compressed alone (bench_train's BM_CompressFrame / BM_DecompressFrame; docs/PERFORMANCE.md).
+// The reference's 200,000-frame buffer (30 GB raw) thus fits in well under 2 GB, and
+// relabelling reads frames instead of re-rendering them (bench_env's BM_Render).
 
 #include <cstdint>
 #include <string>
