@@ -5,6 +5,7 @@
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/rl/dense.h"
+#include "erlvlm/rl/sac_autograd.h"
 #include "erlvlm/rl/sac_gradients.h"
 #include "vector_kernels.h"
 
@@ -114,7 +115,10 @@ SacAgent::SacAgent(int64_t obs_dim, int64_t action_dim, const SacSettings& s, ui
   actor_opt_ = adam(actor_->parameters(), s.lr);
   alpha_opt_ = adam({log_alpha_}, s.alpha_lr);
   reset_critic();
-  gradients_ = std::make_unique<SacGradients>();
+  if (s.gradients == SacGradientsKind::Autograd)
+    gradients_ = std::make_unique<AutogradSacLosses>();
+  else
+    gradients_ = std::make_unique<SacGradients>();
 }
 
 SacAgent::~SacAgent() = default;
@@ -168,7 +172,8 @@ void SacAgent::act(const float* obs, float* action, bool sample) {
 }
 
 SacStats SacAgent::update_from(const TransitionBatch& b, const torch::Tensor& reward, int64_t step) {
-  // Gradients by hand (sac_gradients.h), parameters updated in place: no autograd graph.
+  // The losses' gradients from gradients_ (by hand or through autograd), parameters updated in
+  // place by the fused Adam step.
   torch::NoGradGuard no_grad;
   SacStats stats;
   const double alpha_now = log_alpha_.exp().item<float>();

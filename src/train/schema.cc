@@ -60,6 +60,10 @@ ConfigSchema train_config_schema() {
       .add_int("sac.batch_size", 512, "SAC batch size")
       .add_double("sac.lr", 3e-4, "SAC learning rate of the actor and the critic")
       .add_double("sac.alpha_lr", 1e-4, "SAC learning rate of the temperature (PEBBLE's and the authors' value)")
+      .add_string("sac.gradients", "derived",
+                  "how SAC's updates compute their gradients: derived (by hand, fast) or autograd (the "
+                  "textbook formulation, rl/sac_autograd.h; the same results to float rounding)",
+                  {"derived", "autograd"})
       .add_double("sac.init_temperature", 0.1, "SAC initial temperature")
       .add_bool("reward_normalize", false,
                 "standardise the learned reward over the replay buffer at each relabelling (mean 0, "

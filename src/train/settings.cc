@@ -81,6 +81,7 @@ LoopSettings loop_settings_from(const Config& c) {
   s.sac.lr = c.get_double("sac.lr");
   s.sac.alpha_lr = c.get_double("sac.alpha_lr");
   s.sac.init_temperature = c.get_double("sac.init_temperature");
+  s.sac.gradients = c.get_string("sac.gradients") == "autograd" ? rl::SacGradientsKind::Autograd : rl::SacGradientsKind::Derived;
   return s;
 }
 

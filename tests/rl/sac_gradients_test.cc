@@ -1,7 +1,9 @@
 // The hand-derived SAC gradients and the fused Adam step against the autograd formulation
-// they replace (kept here as the reference): the same losses, gradients and parameters to
+// (AutogradSacLosses, sac.gradients=autograd): the same losses, gradients and parameters to
 // float rounding, with the same noise drawn from torch's generator.
 #include "erlvlm/rl/sac_gradients.h"
+
+#include "erlvlm/rl/sac_autograd.h"
 
 #include <gtest/gtest.h>
 
@@ -10,18 +12,6 @@
 
 namespace erlvlm::rl {
 namespace {
-
-// SAC's policy draw as written for autograd: log N(pre; mu, std) minus the tanh change of
-// variables 2 (log 2 - pre - softplus(-2 pre)), summed over action dimensions.
-torch::Tensor reference_sample(Actor& actor, const torch::Tensor& obs, torch::Tensor* log_prob) {
-  auto [mu, log_std] = actor->forward(obs);
-  auto pre = mu + torch::randn_like(mu) * log_std.exp();
-  auto z = (pre - mu) * torch::exp(-log_std);
-  auto gaussian = -0.5 * z.pow(2) - log_std - 0.5 * std::log(2 * M_PI);
-  auto correction = 2.0 * (std::log(2.0) - pre - torch::softplus(-2.0 * pre));
-  *log_prob = (gaussian - correction).sum(-1, true);
-  return torch::tanh(pre);
-}
 
 // Within float rounding of autograd's summation order: relative to the tensor's largest entry.
 void expect_close(const torch::Tensor& got, const torch::Tensor& want, const std::string& what) {
@@ -62,24 +52,15 @@ TEST(SacGradients, CriticGradientsMatchAutograd) {
                                             batch.reward, alpha, discount);
 
   gen.set_state(noise_state);
-  torch::Tensor target_q;
-  {
-    torch::NoGradGuard no_grad;
-    torch::Tensor next_log_prob;
-    auto next_action = reference_sample(f.agent.actor(), batch.next_obs, &next_log_prob);
-    auto tq = f.agent.critic_target()->forward(batch.next_obs, next_action);
-    target_q = batch.reward + batch.not_done_no_max * discount * (torch::min(tq[0], tq[1]) - alpha * next_log_prob);
-  }
-  auto q = f.agent.critic()->forward(batch.obs, batch.action);
-  auto reference = (q - target_q.unsqueeze(0)).pow(2).mean({1, 2}).sum();
-  auto params = f.agent.critic()->parameters();
-  for (auto& p : params) p.mutable_grad() = torch::Tensor();
-  reference.backward();
-
-  EXPECT_NEAR(loss, reference.item<double>(), 1e-4 * std::abs(reference.item<double>()));
+  AutogradSacLosses reference;
+  const double reference_loss = reference.critic_loss(f.agent.actor(), f.agent.critic(), f.agent.critic_target(), batch,
+                                                      batch.reward, alpha, discount);
+  EXPECT_NEAR(loss, reference_loss, 1e-4 * std::abs(reference_loss));
+  const auto params = f.agent.critic()->parameters();
   ASSERT_EQ(gradients.critic_grads().size(), params.size());
+  ASSERT_EQ(reference.critic_grads().size(), params.size());
   for (size_t i = 0; i < params.size(); ++i)
-    expect_close(gradients.critic_grads()[i], params[i].grad(), "critic parameter " + std::to_string(i));
+    expect_close(gradients.critic_grads()[i], reference.critic_grads()[i], "critic parameter " + std::to_string(i));
 }
 
 TEST(SacGradients, ActorGradientsMatchAutogradAndLeaveTheCriticAlone) {
@@ -94,20 +75,44 @@ TEST(SacGradients, ActorGradientsMatchAutogradAndLeaveTheCriticAlone) {
   EXPECT_TRUE(torch::equal(critic_before, f.agent.critic()->parameters()[0]));
 
   gen.set_state(noise_state);
-  for (auto& p : f.agent.critic()->parameters()) p.set_requires_grad(false);
-  torch::Tensor log_prob;
-  auto action = reference_sample(f.agent.actor(), batch.obs, &log_prob);
-  auto qpi = f.agent.critic()->forward(batch.obs, action);
-  auto reference = (alpha * log_prob - torch::min(qpi[0], qpi[1])).mean();
-  auto params = f.agent.actor()->parameters();
-  for (auto& p : params) p.mutable_grad() = torch::Tensor();
-  reference.backward();
-
-  EXPECT_NEAR(result.loss, reference.item<double>(), 1e-4 * std::abs(reference.item<double>()) + 1e-6);
-  EXPECT_NEAR(result.mean_log_prob, log_prob.mean().item<double>(), 1e-4 * std::abs(log_prob.mean().item<double>()));
+  AutogradSacLosses reference;
+  const auto want = reference.actor_loss(f.agent.actor(), f.agent.critic(), batch.obs, alpha);
+  EXPECT_TRUE(torch::equal(critic_before, f.agent.critic()->parameters()[0]));
+  EXPECT_NEAR(result.loss, want.loss, 1e-4 * std::abs(want.loss) + 1e-6);
+  EXPECT_NEAR(result.mean_log_prob, want.mean_log_prob, 1e-4 * std::abs(want.mean_log_prob));
+  const auto params = f.agent.actor()->parameters();
   ASSERT_EQ(gradients.actor_grads().size(), params.size());
   for (size_t i = 0; i < params.size(); ++i)
-    expect_close(gradients.actor_grads()[i], params[i].grad(), "actor parameter " + std::to_string(i));
+    expect_close(gradients.actor_grads()[i], reference.actor_grads()[i], "actor parameter " + std::to_string(i));
+}
+
+// An agent built with sac.gradients=autograd learns what the derived one does: after a few
+// updates from the same start and noise, their parameters differ by a tiny share of how far
+// the updates moved them.
+TEST(SacGradients, AnAutogradAgentLearnsAsTheDerivedOne) {
+  Fixture f;
+  std::vector<torch::Tensor> start, after[2];
+  for (auto kind : {SacGradientsKind::Derived, SacGradientsKind::Autograd}) {
+    SacSettings s;
+    s.gradients = kind;
+    SacAgent agent(39, 4, s, 7);  // seeds torch's generator too: the same noise
+    auto all = [&] {
+      std::vector<torch::Tensor> p;
+      for (const auto& t : agent.actor()->parameters()) p.push_back(t.detach().clone());
+      for (const auto& t : agent.critic()->parameters()) p.push_back(t.detach().clone());
+      return p;
+    };
+    if (start.empty()) start = all();
+    for (int64_t step = 1; step <= 8; ++step) agent.update(f.buffer, step);
+    after[kind == SacGradientsKind::Autograd] = all();
+  }
+  double moved = 0, apart = 0;
+  for (size_t i = 0; i < start.size(); ++i) {
+    moved += (after[0][i] - start[i]).pow(2).sum().item<double>();
+    apart += (after[1][i] - after[0][i]).pow(2).sum().item<double>();
+  }
+  EXPECT_GT(moved, 0);
+  EXPECT_LT(std::sqrt(apart), 1e-3 * std::sqrt(moved));
 }
 
 // The update is split into a fixed number of tasks, whatever the thread count, so an agent

@@ -14,6 +14,10 @@
 
 namespace erlvlm::rl {
 
+// How an update computes the losses' gradients: by hand (SacGradients, fast) or through
+// autograd (AutogradSacLosses, the readable formulation); the same results to float rounding.
+enum class SacGradientsKind { Derived, Autograd };
+
 struct SacSettings {
   int64_t hidden = 256;
   int64_t hidden_layers = 3;
@@ -27,6 +31,7 @@ struct SacSettings {
   int64_t critic_target_update_frequency = 2;
   int64_t batch_size = 512;
   double log_std_min = -5, log_std_max = 2;
+  SacGradientsKind gradients = SacGradientsKind::Derived;
 };
 
 // Twin Q networks evaluated as one batched MLP ([2, B, ...] through grouped_linear): half the kernel
@@ -55,7 +60,7 @@ struct SacStats {
   double critic_loss = 0, actor_loss = 0, alpha = 0, entropy = 0, batch_reward = 0;
 };
 
-class SacGradients;
+class SacLosses;
 
 class SacAgent {
  public:
@@ -99,7 +104,7 @@ class SacAgent {
   std::mt19937_64 rng_;
   RunningStd entropy_stats_;
   std::vector<float> act_scratch_[2];  // act()'s layer outputs, reused
-  std::unique_ptr<SacGradients> gradients_;  // the update's buffers (sac_gradients.h)
+  std::unique_ptr<SacLosses> gradients_;  // the update's losses and gradients (sac_gradients.h)
 };
 
 }  // namespace erlvlm::rl

@@ -19,27 +19,38 @@
 
 namespace erlvlm::rl {
 
-class SacGradients {
+// SAC's two losses and their gradients with respect to the networks' parameters: the update
+// (SacAgent::update_from) takes its Adam steps from these. Two implementations compute the
+// same arithmetic: SacGradients (by hand, fast) and AutogradSacLosses (sac_autograd.h, the
+// textbook formulation through autograd; `sac.gradients=autograd`).
+class SacLosses {
  public:
   struct ActorLoss {
     double loss = 0;           // mean(alpha log pi(a|s) - min Q(s, a))
     double mean_log_prob = 0;  // mean log pi(a|s): the temperature's gradient needs it
   };
-
+  virtual ~SacLosses() = default;
   // Critic: with a' ~ pi(s') (noise from torch's generator, as torch::randn draws it),
   // y = reward + not_done * discount * (min Q_target(s', a') - alpha log pi(a'|s')), and the
   // loss sum over both Q nets of mean (Q(s, a) - y)^2. Its gradients go to critic_grads(),
   // in critic->parameters() order. Returns the loss.
-  double critic_loss(Actor& actor, TwinCritic& critic, TwinCritic& target, const TransitionBatch& batch,
-                     const torch::Tensor& reward, double alpha, double discount);
-
+  virtual double critic_loss(Actor& actor, TwinCritic& critic, TwinCritic& target, const TransitionBatch& batch,
+                             const torch::Tensor& reward, double alpha, double discount) = 0;
   // Actor: a ~ pi(s) reparameterised (torch's generator), loss mean(alpha log pi(a|s) -
   // min(Q1, Q2)(s, a)); its gradients go to actor_grads() in actor->parameters() order. The
   // critic's weights get none: the gradient flows through its input only.
-  ActorLoss actor_loss(Actor& actor, TwinCritic& critic, const torch::Tensor& obs, double alpha);
+  virtual ActorLoss actor_loss(Actor& actor, TwinCritic& critic, const torch::Tensor& obs, double alpha) = 0;
+  virtual const std::vector<torch::Tensor>& critic_grads() const = 0;
+  virtual const std::vector<torch::Tensor>& actor_grads() const = 0;
+};
 
-  const std::vector<torch::Tensor>& critic_grads() const { return critic_grads_; }
-  const std::vector<torch::Tensor>& actor_grads() const { return actor_grads_; }
+class SacGradients : public SacLosses {
+ public:
+  double critic_loss(Actor& actor, TwinCritic& critic, TwinCritic& target, const TransitionBatch& batch,
+                     const torch::Tensor& reward, double alpha, double discount) override;
+  ActorLoss actor_loss(Actor& actor, TwinCritic& critic, const torch::Tensor& obs, double alpha) override;
+  const std::vector<torch::Tensor>& critic_grads() const override { return critic_grads_; }
+  const std::vector<torch::Tensor>& actor_grads() const override { return actor_grads_; }
 
   // The buffers an MLP pass keeps: its input and every layer's output, [G, B, out]
   // (post-ReLU for hidden layers).
