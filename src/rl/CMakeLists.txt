@@ -1,4 +1,4 @@
-add_library(erlvlm_rl STATIC dense.cc replay_buffer.cc sac.cc sac_gradients.cc sac_autograd.cc state_entropy.cc vector_kernels.cc)
+add_library(erlvlm_rl STATIC dense.cc replay_buffer.cc sac.cc sac_gradients.cc sac_autograd.cc iql.cc state_entropy.cc vector_kernels.cc)
 # oneDNN (libdnnl-dev): the same library libtorch loads, called directly for the policies' sgemm.
 find_path(DNNL_INCLUDE_DIR dnnl.h REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)

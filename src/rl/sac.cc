@@ -19,6 +19,8 @@ void orthogonal_init(torch::Tensor weight, torch::Tensor bias) {
   bias.zero_();
 }
 
+}  // namespace
+
 void soft_update(TwinCritic& target, const TwinCritic& source, double tau) {
   torch::NoGradGuard g;
   auto tp = target->parameters();
@@ -32,8 +34,6 @@ void copy_params(TwinCritic& target, const TwinCritic& source) {
   auto sp = source->parameters();
   for (size_t i = 0; i < tp.size(); ++i) tp[i].copy_(sp[i]);
 }
-
-}  // namespace
 
 TwinCriticImpl::TwinCriticImpl(int64_t obs_dim, int64_t action_dim, int64_t hidden, int64_t layers) {
   int64_t in = obs_dim + action_dim;

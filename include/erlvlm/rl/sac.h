@@ -56,6 +56,10 @@ struct ActorImpl : torch::nn::Module {
 };
 TORCH_MODULE(Actor);
 
+// target <- (1 - tau) target + tau source, and target <- source (SAC's and IQL's target nets).
+void soft_update(TwinCritic& target, const TwinCritic& source, double tau);
+void copy_params(TwinCritic& target, const TwinCritic& source);
+
 struct SacStats {
   double critic_loss = 0, actor_loss = 0, alpha = 0, entropy = 0, batch_reward = 0;
 };
