@@ -5,6 +5,7 @@
 #include <cmath>
 #include <map>
 #include <random>
+#include <thread>
 
 #include "env_test_util.h"
 #include "metaworld/sawyer_env.h"
@@ -152,6 +153,30 @@ TEST(RenderCamera, AnotherCameraAndSizeCanBeChosen) {
   const Image a = task_camera->render(), b = top->render();
   EXPECT_EQ(b.width, 64);
   EXPECT_GT(changed_pixels(a, b), 100);
+}
+
+// Any thread may render after another (a Python thread, a vector env's workers): the frame is
+// the one the main thread renders of the same state.
+TEST(RenderThreads, AnotherThreadRendersAfterThisOne) {
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto env = make_test_env({"drawer-open", "builtin"}, {"image_size=64"});
+  env->reset(0);
+  const Image here = env->render();
+  for (int round = 0; round < 2; ++round) {
+    Image there;
+    std::string error;
+    std::thread worker([&] {
+      try {
+        there = env->render();
+      } catch (const std::exception& e) {
+        error = e.what();
+      }
+    });
+    worker.join();
+    EXPECT_EQ(error, "");
+    EXPECT_EQ(there.pixels, here.pixels);
+    EXPECT_EQ(env->render().pixels, here.pixels);  // and this thread again
+  }
 }
 
 TEST(RenderQuality, FullQualityDiffersFromFast) {

@@ -507,7 +507,7 @@ TEST(TrainCli, RandomKillsNeverSpendPastTheBudget) {
   write_file_atomic(preset, "task: drawer-open\n");
   std::vector<std::string> args = {erlvlm_binary(), "train", "--config", preset, "--run-dir", dir.string(), "--quiet"};
   for (auto& o : vlm(server.url())) args.push_back(o);
-  for (const char* o : {"task=drawer-open", "task_description=The drawer is open.", "teacher.budget=15"}) args.push_back(o);
+  for (const char* o : {"task=drawer-open", "task_description=open the drawer", "teacher.budget=15"}) args.push_back(o);
   std::mt19937 rng(7);
   int kills = 0;
   for (int round = 0; round < 10; ++round) {

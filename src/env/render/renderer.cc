@@ -35,6 +35,9 @@ class EglContext {
         !eglMakeCurrent(display_, EGL_NO_SURFACE, EGL_NO_SURFACE, context_))
       throw Error("cannot render: eglMakeCurrent failed (error 0x" + hex(eglGetError()) + ")");
   }
+  // A context current on one thread cannot be made current on another: each use releases it,
+  // so that any thread (a Python thread, a vector env's workers) may render next.
+  void release() { eglMakeCurrent(display_, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT); }
 
  private:
   EglContext() {
@@ -112,6 +115,16 @@ class EglContext {
   std::string error_;
 };
 
+// Holds the render lock with the context current on this thread, released again at the end.
+class CurrentContext {
+ public:
+  CurrentContext() : lock_(render_mutex()) { EglContext::instance().make_current(); }
+  ~CurrentContext() { EglContext::instance().release(); }
+
+ private:
+  std::lock_guard<std::mutex> lock_;
+};
+
 }  // namespace
 
 bool rendering_available(std::string* why) {
@@ -136,8 +149,7 @@ Renderer::Renderer(mjModel* model, int width, int height, RenderQuality quality,
   model->vis.global.offheight = std::max(model->vis.global.offheight, height);
   if (!quality.multisampling) model->vis.quality.offsamples = 0;
 
-  std::lock_guard<std::mutex> lock(render_mutex());
-  EglContext::instance().make_current();
+  CurrentContext current;
   mjv_defaultScene(&scene_);
   mjv_defaultOption(&option_);
   mjv_defaultCamera(&camera_);
@@ -158,15 +170,13 @@ Renderer::Renderer(mjModel* model, int width, int height, RenderQuality quality,
 }
 
 Renderer::~Renderer() {
-  std::lock_guard<std::mutex> lock(render_mutex());
-  EglContext::instance().make_current();
+  CurrentContext current;
   mjr_freeContext(&context_);
   mjv_freeScene(&scene_);
 }
 
 Image Renderer::render(const mjModel* model, mjData* data) {
-  std::lock_guard<std::mutex> lock(render_mutex());
-  EglContext::instance().make_current();
+  CurrentContext current;
   mjv_updateScene(model, data, &option_, &perturb_, &camera_, mjCAT_ALL, &scene_);
   mjr_setBuffer(mjFB_OFFSCREEN, &context_);
   const mjrRect viewport = {0, 0, width_, height_};
