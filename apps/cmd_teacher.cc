@@ -63,7 +63,13 @@ struct TeacherFlags {
   }
 };
 
-void print_failure_summary(const teacher::TeacherStats& s) {
+// What the queries cost (requests and tokens, reasoning included in the output) and how many
+// failed, by kind; to stderr.
+void print_summary(const teacher::TeacherStats& s) {
+  if (s.requests > 0)
+    std::fprintf(stderr, "erlvlm: %lld requests, %lld input tokens, %lld output tokens (%lld reasoning)\n",
+                 static_cast<long long>(s.requests), static_cast<long long>(s.input_tokens),
+                 static_cast<long long>(s.output_tokens), static_cast<long long>(s.reasoning_tokens));
   std::string parts;
   for (const auto& [k, v] : s.failures) parts += (parts.empty() ? "" : ", ") + k + " " + std::to_string(v);
   if (!parts.empty()) std::fprintf(stderr, "erlvlm: failed queries: %s\n", parts.c_str());
@@ -105,7 +111,7 @@ void register_teacher_commands(CLI::App& app) {
       }
       progress.finish(std::to_string(answers.size() - failed) + " rated, " + std::to_string(failed) + " failed");
       std::cout.flush();
-      print_failure_summary(t->stats());
+      print_summary(t->stats());
       if (failed) throw CLI::RuntimeError(1);
     });
   }
@@ -163,7 +169,7 @@ void register_teacher_commands(CLI::App& app) {
                           {"accuracy_std", num(result.accuracy_std)}, {"failures", result.failures},
                           {"picture", out + "/consistency.png"}, {"report", out + "/consistency.json"}};
       std::cout << j.dump() << std::endl;
-      print_failure_summary(t->stats());
+      print_summary(t->stats());
     });
   }
   {

@@ -1,11 +1,18 @@
+// The HTTP pieces of the VLM teachers: retry policy, pacing, budget, API keys, and the
+// StageClient that sends one stage of the protocol with all of them.
 #include "erlvlm/teacher/client.h"
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
+#include <condition_variable>
+#include <cstdio>
 #include <cstdlib>
 #include <thread>
 
 #include "erlvlm/core/error.h"
+#include "internal.h"
+#include "stage_client.h"
 
 namespace erlvlm::teacher {
 
@@ -171,6 +178,326 @@ BaseUrl parse_base_url(const std::string& url, const std::string& origin) {
   if (path_start != std::string::npos) b.path = url.substr(path_start);
   while (!b.path.empty() && b.path.back() == '/') b.path.pop_back();
   return b;
+}
+
+std::string max_tokens_field(const std::string& setting, const BaseUrl& base) {
+  if (setting != "auto") return setting;
+  std::string host = base.scheme_host_port.substr(base.scheme_host_port.find("://") + 3);
+  host = host.substr(0, host.find(':'));
+  for (auto& c : host) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return host == "api.openai.com" ? "max_completion_tokens" : "max_tokens";
+}
+
+namespace {
+
+double seconds_since(Clock::time_point t) { return std::chrono::duration<double>(Clock::now() - t).count(); }
+
+// What logs, errors and the store keep of a text too long to keep whole.
+std::string excerpt(const std::string& text, size_t max = 2000) {
+  if (text.size() <= max) return text;
+  return text.substr(0, max) + "... [" + std::to_string(text.size()) + " bytes]";
+}
+
+// An error text from a server, made one line.
+std::string one_line(std::string text) {
+  for (auto& c : text)
+    if (c == '\n' || c == '\r' || c == '\t') c = ' ';
+  return text;
+}
+
+// Stops a client when its request is not over by the deadline: stop() shuts the socket down, so
+// the read in progress fails. The read timeout alone lets a server that trickles its answer (or
+// its headers) hold a request for ever.
+class DeadlineGuard {
+ public:
+  DeadlineGuard(httplib::Client& client, double seconds)
+      : thread_([this, &client, seconds] {
+          std::unique_lock<std::mutex> lock(mutex_);
+          if (!cv_.wait_for(lock, std::chrono::duration<double>(seconds), [this] { return done_; })) {
+            fired_ = true;
+            client.stop();
+          }
+        }) {}
+  ~DeadlineGuard() {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      done_ = true;
+    }
+    cv_.notify_one();
+    thread_.join();
+  }
+  bool fired() {
+    std::lock_guard<std::mutex> lock(mutex_);
+    return fired_;
+  }
+
+ private:
+  std::mutex mutex_;
+  std::condition_variable cv_;
+  bool done_ = false, fired_ = false;
+  std::thread thread_;  // declared last: it starts once the fields above exist
+};
+
+}  // namespace
+
+// One HTTP exchange as call() sees it.
+struct StageClient::Exchange {
+  int status = 0;  // 0: no response (see error)
+  wire::Headers headers;  // lower-case names
+  std::string body;
+  httplib::Error error = httplib::Error::Success;
+  bool too_large = false;      // the body passed teacher.max_response_bytes: cut off
+  bool past_deadline = false;  // stopped at teacher.request_deadline_s
+  double silent_s = 0;         // on failure: time since the server last sent anything
+};
+
+StageClient::StageClient(ClientSettings settings, std::unique_ptr<wire::WireFormat> wire,
+                         std::vector<std::string> keys)
+    : s_(std::move(settings)), wire_(std::move(wire)), keys_(std::move(keys)), limiter_(s_.requests_per_minute) {}
+
+wire::StageReply StageClient::call(Connection& c, wire::StageRequest req, StageRecord& rec) {
+  bool raised = false;  // a cut-off answer is asked once more with twice the token cap
+  rec.model = req.model;
+  auto start = Clock::now();
+  wire::StageReply reply;
+  const std::string path = wire_->path(s_.base.path, req.model);
+  for (int attempt = 0;; ++attempt) {
+    limiter_.acquire();
+    int k = keys_.size() ? keys_.acquire() : -2;
+    if (k == -1) {
+      std::string last = reply.error;
+      bool quota = reply.failure == Failure::RateLimited;
+      reply = {};
+      reply.failure = quota ? Failure::RateLimited : Failure::Auth;
+      reply.error = "every API key was refused or has run out of quota" +
+                    (last.empty() ? std::string() : " (last: " + last + ")");
+      break;
+    }
+    req.fields = fields(req.model);
+    httplib::Headers headers;
+    for (const auto& [h, v] : wire_->auth(k >= 0 ? keys_.key(k) : "")) headers.emplace(h, v);
+    nlohmann::json body = wire_->body(req);
+    rec.sent = wire::settings_sent(body).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+    Exchange x = post(c, path, std::move(headers), body.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+    ++rec.attempts;
+    ++requests_;
+    if (attempt > 0) ++retries_;
+    int status = x.status;
+    if (status == 0) {
+      reply = transport_failure(x);
+      c.http = connect();  // a fresh connection after a transport failure
+    } else {
+      reply = wire_->parse(status, x.headers, x.body);
+      vet_answer(reply);
+    }
+    reply.error = one_line(keys_.redact(reply.error));
+    rec.input_tokens += reply.input_tokens;
+    rec.output_tokens += reply.output_tokens;
+    rec.reasoning_tokens += reply.reasoning_tokens;
+    rec.text = reply.text;
+    if (reply.failure == Failure::None) break;
+    if (reply.failure == Failure::Truncated && !raised) {
+      raised = true;
+      req.max_tokens *= 2;
+      continue;
+    }
+    if (reply.failure == Failure::BadRequest && !reply.refused.empty()) {
+      std::string why;
+      if (adapt(req.model, req.fields, reply.refused, why)) {
+        --attempt;  // not a retry: the same request in the form this server takes
+        continue;
+      }
+      if (!why.empty()) reply.error += " (" + why + ")";
+    }
+    if ((reply.key_invalid || reply.key_exhausted) && k >= 0) {
+      keys_.disable(k);
+      if (reply.key_exhausted) reply.failure = Failure::RateLimited;
+      if (attempt < s_.retry.max_retries) continue;  // the next key, if any
+      break;
+    }
+    if (!reply.retryable || attempt >= s_.retry.max_retries) break;
+    double wait;
+    if (reply.retry_after_s >= 0) {
+      if (reply.retry_after_s > s_.retry.max_hint_s) {
+        reply.error += " (server asks to wait " + std::to_string(static_cast<int>(reply.retry_after_s)) +
+                       " s, more than teacher.max_retry_wait_s)";
+        break;
+      }
+      wait = s_.retry.after_hint(reply.retry_after_s, c.rng);
+    } else {
+      wait = s_.retry.backoff(attempt, c.rng);
+    }
+    if (status == 429 && k >= 0) keys_.cooldown(k, wait);  // acquire() waits it out, or takes another key
+    else std::this_thread::sleep_for(std::chrono::duration<double>(wait));
+  }
+  if (reply.failure != Failure::None && rec.attempts > 1)
+    reply.error += " (after " + std::to_string(rec.attempts) + " attempts)";
+  rec.latency_s = seconds_since(start);
+  return reply;
+}
+
+wire::Fields StageClient::fields(const std::string& model) {
+  std::lock_guard<std::mutex> lock(fields_mutex_);
+  auto it = fields_.find(model);
+  return it == fields_.end() ? s_.fields : it->second;
+}
+
+// A field the server refused for `model`, given the fields the refused request carried: true
+// when the request should go again (in the new form, or in the one another worker found); false
+// with `why` when the field is not to be changed. Each field changes at most once, so a server
+// that refuses every form ends in a failure, not a loop.
+bool StageClient::adapt(const std::string& model, const wire::Fields& sent, const std::string& refused,
+                        std::string& why) {
+  std::lock_guard<std::mutex> lock(fields_mutex_);
+  wire::Fields& f = fields_.try_emplace(model, s_.fields).first->second;
+  if (f != sent) return true;
+  std::string change;
+  if (refused == "max_tokens" || refused == "max_completion_tokens") {
+    if (refused != f.max_tokens) return false;
+    if (f.max_tokens_renamed) {
+      why = "the server refuses both max_tokens and max_completion_tokens";
+      return false;
+    }
+    if (!s_.rename_max_tokens) {
+      why = "teacher.max_tokens_field=" + f.max_tokens + " is sent as set; auto renames it";
+      return false;
+    }
+    f.max_tokens = refused == "max_tokens" ? "max_completion_tokens" : "max_tokens";
+    f.max_tokens_renamed = true;
+    change = "sending " + f.max_tokens + " instead";
+  } else if (refused == "temperature" && f.temperature) {
+    f.temperature = false;
+    change = "sending no temperature (the model's default)";
+  } else if (refused == "seed" && f.seed) {
+    f.seed = false;
+    change = "sending no seed";
+  } else if (refused == wire::kConstraintField && f.constrained) {
+    if (!s_.drop_constraint) {
+      why = "teacher.constrained_output is sent as set; auto drops it";
+      return false;
+    }
+    f.constrained = false;
+    change = "asking for the rating as free text";
+  } else {
+    if (refused == "reasoning_effort") why = "teacher.reasoning_effort is sent as set";
+    return false;
+  }
+  std::fprintf(stderr, "erlvlm: teacher: %s refuses %s for %s; %s for the rest of the run\n",
+               s_.base.scheme_host_port.c_str(), refused.c_str(), model.c_str(), change.c_str());
+  return true;
+}
+
+// One POST, bounded: the body is read up to teacher.max_response_bytes (then the transfer is
+// cancelled), and the whole request is stopped at teacher.request_deadline_s.
+StageClient::Exchange StageClient::post(Connection& c, const std::string& path, httplib::Headers headers,
+                                        std::string body) const {
+  Exchange x;
+  httplib::Request req;
+  req.method = "POST";
+  req.path = path;
+  req.headers = std::move(headers);
+  req.headers.emplace("Content-Type", "application/json");
+  req.body = std::move(body);
+  auto last_heard = Clock::now();
+  req.response_handler = [&](const httplib::Response&) {
+    last_heard = Clock::now();
+    return true;
+  };
+  req.content_receiver = [&](const char* data, size_t n, uint64_t, uint64_t) {
+    last_heard = Clock::now();
+    if (x.body.size() + n > s_.max_response_bytes) {
+      x.too_large = true;
+      return false;
+    }
+    x.body.append(data, n);
+    return true;
+  };
+  httplib::Result res = [&] {
+    DeadlineGuard guard(*c.http, s_.deadline_s);
+    httplib::Result r = c.http->send(req);
+    x.past_deadline = !r && guard.fired();
+    return r;
+  }();
+  if (!res) {
+    x.error = res.error();
+    x.silent_s = seconds_since(last_heard);
+    return x;
+  }
+  x.status = res->status;
+  for (const auto& [h, v] : res->headers) {
+    std::string l = h;
+    for (auto& ch : l) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
+    x.headers[l] = v;
+  }
+  return x;
+}
+
+// A request that got no (whole) response. httplib reports a read timeout and a connection
+// closed mid-response alike (Error::Read); the silence before it tells them apart.
+wire::StageReply StageClient::transport_failure(const Exchange& x) const {
+  wire::StageReply r;
+  r.retryable = true;
+  const std::string where = s_.base.scheme_host_port + ": ";
+  if (x.too_large) {
+    r.failure = Failure::TooLarge;
+    r.retryable = false;
+    r.error = where + "response body over teacher.max_response_bytes=" + std::to_string(s_.max_response_bytes) +
+              " (cut off)";
+  } else if (x.past_deadline) {
+    r.failure = Failure::Timeout;
+    r.error = where + "no complete answer within teacher.request_deadline_s=" + format_number(s_.deadline_s);
+  } else if (x.error == httplib::Error::Read && x.silent_s >= 0.9 * s_.timeout_s) {
+    r.failure = Failure::Timeout;
+    r.error = where + "no answer within teacher.timeout_s=" + format_number(s_.timeout_s);
+  } else if (x.error == httplib::Error::ConnectionTimeout) {
+    r.failure = Failure::Timeout;
+    r.error = where + "no connection within teacher.connect_timeout_s=" + format_number(s_.connect_timeout_s);
+  } else {
+    r.failure = Failure::Transport;
+    r.error = where + httplib::to_string(x.error) +
+              (x.error == httplib::Error::Read ? " (connection closed before the response was complete)"
+               : x.error == httplib::Error::Connection
+                   ? " (cannot connect: is the server running, is teacher.base_url right?)"
+                   : "");
+  }
+  return r;
+}
+
+// An answer is never edited: one too long to use, or one that holds an API key (a proxy
+// echoing it), becomes a failure, and only then is its text cut and redacted for the logs.
+void StageClient::vet_answer(wire::StageReply& reply) const {
+  if (reply.failure == Failure::None) {
+    if (reply.text.size() > s_.max_answer_bytes) {
+      reply.failure = Failure::TooLarge;
+      reply.error = "answer of " + std::to_string(reply.text.size()) +
+                    " bytes, over teacher.max_answer_bytes=" + std::to_string(s_.max_answer_bytes);
+    } else if (keys_.appears_in(reply.text)) {
+      reply.failure = Failure::Malformed;
+      reply.error = "the answer holds the API key (a proxy echoing it?); not used";
+    } else {
+      return;
+    }
+    reply.retryable = false;
+  }
+  reply.text = excerpt(keys_.redact(reply.text));
+}
+
+std::unique_ptr<httplib::Client> StageClient::connect() const {
+  auto c = std::make_unique<httplib::Client>(s_.base.scheme_host_port);
+  auto set = [](double s, time_t& sec, time_t& usec) {
+    sec = static_cast<time_t>(s);
+    usec = static_cast<time_t>((s - static_cast<double>(sec)) * 1e6);
+  };
+  time_t s, us;
+  set(s_.connect_timeout_s, s, us);
+  c->set_connection_timeout(s, us);
+  set(s_.timeout_s, s, us);
+  c->set_read_timeout(s, us);
+  c->set_write_timeout(s, us);
+  if (!s_.ca_cert_file.empty()) c->set_ca_cert_path(s_.ca_cert_file);
+  c->set_keep_alive(true);
+  c->set_tcp_nodelay(true);  // else Nagle and delayed ACK hold each small request back (bench_teacher)
+  return c;
 }
 
 }  // namespace erlvlm::teacher

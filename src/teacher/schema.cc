@@ -28,7 +28,7 @@ const char* failure_name(Failure f) {
   return "?";
 }
 
-const std::string& RatingAnswer::analysis() const {
+const std::string& Answer::analysis() const {
   static const std::string none;
   return stages.empty() ? none : stages[0].text;
 }
@@ -85,10 +85,19 @@ ConfigSchema teacher_config_schema() {
                "gemini 2.5: thinkingBudget of the analysis stage (-1 = not sent; 2.5 Pro: >= 128)")
       .add_int("teacher.rating_thinking_budget", -1,
                "gemini 2.5: thinkingBudget of the rating stage (-1 = not sent; 0 = off on Flash)")
-      .add_string("teacher.max_tokens_field", "max_tokens",
-                  "openai: name of the output cap field (max_completion_tokens for OpenAI's "
-                  "reasoning models)",
-                  {"max_tokens", "max_completion_tokens"})
+      .add_string("teacher.analysis_thinking_level", "",
+                  "gemini 3: thinkingLevel of the analysis stage (\"\" = not sent; not with a budget)",
+                  {"", "minimal", "low", "medium", "high"})
+      .add_string("teacher.rating_thinking_level", "",
+                  "gemini 3: thinkingLevel of the rating stage (\"\" = not sent; not with a budget)",
+                  {"", "minimal", "low", "medium", "high"})
+      .add_string("teacher.reasoning_effort", "",
+                  "openai: reasoning_effort of both stages, e.g. minimal, low, medium, high "
+                  "(\"\" = not sent)")
+      .add_string("teacher.max_tokens_field", "auto",
+                  "openai: name of the output cap field (auto = max_completion_tokens to "
+                  "api.openai.com, max_tokens elsewhere, renamed once if the server refuses it)",
+                  {"auto", "max_tokens", "max_completion_tokens"})
       .add_string("teacher.segment_mode", "tile",
                   "multi-frame segments: tile the frames into one image, or rate the last frame",
                   {"tile", "last_frame"})

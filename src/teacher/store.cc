@@ -91,10 +91,134 @@ int64_t AnswerStore::sent_count() const {
   return n;
 }
 
-void AnswerStore::record_failure(const nlohmann::json& failure) {
+namespace {
+
+using nlohmann::json;
+
+std::string utc_now() {
+  std::time_t t = std::time(nullptr);
+  char buf[32];
+  std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&t));
+  return buf;
+}
+
+// Stage 1's part of a key. Its layout is the first store version's: a new setting enters the
+// generation settings only when set, so answers stored before it stay reachable.
+json analysis_fields(const QueryIdentity& q) {
+  return {{"teacher", q.teacher}, {"analysis_model", q.analysis_model}, {"generation", q.generation},
+          {"system", q.system}, {"texts", q.texts}, {"images", q.image_hashes}};
+}
+
+json stage_json(const StageRecord& s) {
+  json j = {{"name", s.name}, {"model", s.model}, {"text", s.text}, {"latency_s", s.latency_s},
+            {"input_tokens", s.input_tokens}, {"output_tokens", s.output_tokens},
+            {"reasoning_tokens", s.reasoning_tokens}, {"attempts", s.attempts}};
+  json sent = json::parse(s.sent, nullptr, false);
+  if (!s.sent.empty() && !sent.is_discarded()) j["sent"] = std::move(sent);
+  return j;
+}
+
+StageRecord stage_from(const json& j) {
+  StageRecord s;
+  s.name = j.value("name", "");
+  s.model = j.value("model", "");
+  s.text = j.value("text", "");
+  s.latency_s = j.value("latency_s", 0.0);
+  s.input_tokens = j.value("input_tokens", int64_t{0});
+  s.output_tokens = j.value("output_tokens", int64_t{0});
+  s.reasoning_tokens = j.value("reasoning_tokens", int64_t{0});
+  s.attempts = j.value("attempts", 0);
+  if (j.contains("sent")) s.sent = j["sent"].dump();
+  return s;
+}
+
+}  // namespace
+
+std::string analysis_key(const QueryIdentity& q) {
+  json k = analysis_fields(q);
+  k["stage"] = "analysis";
+  return sha256_hex(k.dump());
+}
+
+std::string query_key(const QueryIdentity& q) {
+  json k = analysis_fields(q);
+  k.update({{"rating_model", q.rating_model}, {"type", q.type}, {"rating_prompt", q.rating_prompt},
+            {"choices", q.choices}, {"list_size", q.list_size}});
+  return sha256_hex(k.dump());
+}
+
+std::optional<StoredAnswer> AnswerStore::get_answer(const std::string& key) const {
+  auto e = get(key);
+  if (!e) return std::nullopt;
+  try {
+    StoredAnswer a;
+    a.type = e->value("type", "");
+    a.teacher = e->value("teacher", "");
+    a.task = e->value("task", "");
+    a.labels = e->value("labels", std::vector<std::string>{});
+    a.actions = e->value("actions", std::vector<std::string>{});
+    a.values = e->at("values").get<std::vector<int>>();
+    a.per_transition = e->contains("transition_ratings");
+    for (const auto& s : e->at("stages")) a.answer.stages.push_back(stage_from(s));
+    a.answer.key = e->value("key", "");
+    const int lo = a.type == "rating" ? 0 : -1;
+    const int hi = a.type == "rating" ? static_cast<int>(a.labels.size()) - 1 : 1;
+    if (a.values.empty() || (a.type != "rating" && a.type != "preference")) return std::nullopt;
+    for (int v : a.values)
+      if (v < lo || v > hi) return std::nullopt;
+    return a;
+  } catch (const json::exception&) {
+    return std::nullopt;
+  }
+}
+
+void AnswerStore::put_answer(const std::string& key, const StoredAnswer& a,
+                             const std::vector<std::vector<uint8_t>>& frame_pngs) {
+  json stages = json::array();
+  for (const auto& s : a.answer.stages) stages.push_back(stage_json(s));
+  json e = {{"type", a.type}, {"teacher", a.teacher}, {"task", a.task}, {"labels", a.labels},
+            {"values", a.values}, {"stages", stages}, {"analysis", a.answer.analysis()},
+            {"latency_s", a.answer.latency_s}, {"input_tokens", a.answer.input_tokens},
+            {"output_tokens", a.answer.output_tokens}, {"reasoning_tokens", a.answer.reasoning_tokens},
+            {"time", utc_now()}, {"actions", a.actions}};
+  if (a.type == "rating") {
+    e["rating"] = a.values.back();
+    e["label"] = a.labels.at(a.values.back());
+    if (a.per_transition) e["transition_ratings"] = a.values;
+  } else {
+    e["preference"] = a.values.at(0);
+  }
+  put(key, std::move(e), frame_pngs);
+}
+
+std::optional<StageRecord> AnswerStore::get_analysis(const std::string& key) const {
+  auto e = get(key);
+  if (!e || !e->contains("text") || !(*e)["text"].is_string()) return std::nullopt;
+  StageRecord s;
+  s.name = "analysis";
+  s.model = e->value("model", "");
+  s.text = (*e)["text"];
+  return s;
+}
+
+void AnswerStore::put_analysis(const std::string& key, const std::string& teacher, const StageRecord& stage) {
+  json e = stage_json(stage);
+  e.erase("name");
+  e.erase("attempts");
+  e.update({{"type", "analysis"}, {"teacher", teacher}, {"time", utc_now()}});
+  put(key, std::move(e), {});
+}
+
+void AnswerStore::record_failure(const std::string& type, const std::string& teacher, const std::string& task,
+                                 const Answer& failed) {
+  json stages = json::array();
+  for (const auto& s : failed.stages) stages.push_back({{"name", s.name}, {"text", s.text}, {"attempts", s.attempts}});
+  json line = {{"key", failed.key}, {"type", type}, {"teacher", teacher}, {"task", task},
+               {"failure", failure_name(failed.failure)}, {"error", failed.error}, {"stages", stages},
+               {"time", utc_now()}};
   std::lock_guard<std::mutex> lock(mutex_);
   std::ofstream out(fs::path(dir_) / "failures.jsonl", std::ios::app);
-  out << failure.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace) << "\n";
+  out << line.dump(-1, ' ', false, json::error_handler_t::replace) << "\n";
 }
 
 std::string default_store_dir() {

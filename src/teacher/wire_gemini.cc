@@ -34,6 +34,11 @@ double parse_seconds(const std::string& text) {
   return m[2].str() == "ms" ? v / 1000.0 : v;
 }
 
+json settings_sent(json body) {
+  for (const char* k : {"model", "messages", "contents", "systemInstruction"}) body.erase(k);
+  return body;
+}
+
 namespace {
 
 class GeminiWire : public WireFormat {
@@ -44,7 +49,8 @@ class GeminiWire : public WireFormat {
     return prefix + "/v1beta/models/" + model + ":generateContent";
   }
 
-  json body(const StageRequest& req, bool constrained) const override {
+  json body(const StageRequest& req) const override {
+    const bool constrained = req.fields.constrained;
     json parts = json::array();
     for (const auto& p : req.parts) {
       if (p.png)
@@ -66,7 +72,9 @@ class GeminiWire : public WireFormat {
                                {"minItems", req.list_size},
                                {"maxItems", req.list_size}};
     }
+    // Sending both a budget and a level is a 400; the teacher refuses such a setting at start.
     if (req.thinking_budget >= 0) gen["thinkingConfig"] = {{"thinkingBudget", req.thinking_budget}};
+    else if (!req.thinking_level.empty()) gen["thinkingConfig"] = {{"thinkingLevel", req.thinking_level}};
     b["generationConfig"] = gen;
     json safety = json::array();
     for (const char* c : {"HARM_CATEGORY_HARASSMENT", "HARM_CATEGORY_HATE_SPEECH",
@@ -105,8 +113,9 @@ class GeminiWire : public WireFormat {
     }
     if (j.contains("usageMetadata")) {
       const auto& u = j["usageMetadata"];
-      r.input_tokens = u.value("promptTokenCount", int64_t{0});
-      r.output_tokens = u.value("candidatesTokenCount", int64_t{0}) + u.value("thoughtsTokenCount", int64_t{0});
+      r.input_tokens = token_count(u, "promptTokenCount");
+      r.reasoning_tokens = token_count(u, "thoughtsTokenCount");  // not in candidatesTokenCount
+      r.output_tokens = token_count(u, "candidatesTokenCount") + r.reasoning_tokens;
     }
     if (!j.contains("candidates") || !j["candidates"].is_array() || j["candidates"].empty()) {
       r.failure = Failure::Empty;

@@ -1,5 +1,7 @@
 // OpenAI-compatible /v1/chat/completions (see ../shared/VLM_APIS.md section 2): OpenAI, vLLM,
 // llama.cpp llama-server, Ollama, LM Studio, Gemini's OpenAI endpoint.
+#include <regex>
+
 #include "erlvlm/teacher/client.h"
 #include "wire.h"
 
@@ -25,16 +27,31 @@ json rating_schema(const StageRequest& req) {
           {"additionalProperties", false}};
 }
 
+// The request field a 400 refuses. OpenAI names it in error.param with code
+// unsupported_parameter / unsupported_value; proxies that drop `param` keep the message
+// ("Unsupported parameter: 'max_tokens' is not supported with this model."); older servers only
+// say which constrained-output field they do not know.
+std::string refused_field(const json& e, const std::string& message) {
+  std::string param = e.contains("param") && e["param"].is_string() ? e["param"].get<std::string>() : "";
+  std::string code = e.contains("code") && e["code"].is_string() ? e["code"].get<std::string>() : "";
+  if (code != "unsupported_parameter" && code != "unsupported_value") param.clear();
+  static const std::regex quoted(R"(Unsupported (?:parameter|value): '([A-Za-z_.]+)')");
+  std::smatch m;
+  if (param.empty() && std::regex_search(message, m, quoted)) param = m[1].str();
+  for (const char* f : {"response_format", "json_schema", "guided", "structured_outputs", "grammar"})
+    if (param.rfind(f, 0) == 0 || (param.empty() && message.find(f) != std::string::npos)) return kConstraintField;
+  return param.substr(0, param.find('.'));
+}
+
 class OpenAiWire : public WireFormat {
  public:
-  OpenAiWire(std::string mode, std::string max_tokens_field)
-      : mode_(std::move(mode)), max_tokens_field_(std::move(max_tokens_field)) {}
+  explicit OpenAiWire(std::string mode) : mode_(std::move(mode)) {}
 
   std::string path(const std::string& prefix, const std::string&) const override {
     return prefix + "/chat/completions";
   }
 
-  json body(const StageRequest& req, bool constrained) const override {
+  json body(const StageRequest& req) const override {
     json content = json::array();
     for (const auto& p : req.parts) {
       if (p.png)
@@ -46,12 +63,11 @@ class OpenAiWire : public WireFormat {
     json messages = json::array();
     if (!req.system.empty()) messages.push_back({{"role", "system"}, {"content", req.system}});
     messages.push_back({{"role", "user"}, {"content", content}});
-    json b = {{"model", req.model},
-              {"messages", messages},
-              {"temperature", req.temperature},
-              {max_tokens_field_, req.max_tokens},
-              {"seed", req.seed}};
-    if (!constrained || req.constraint == Constraint::None) return b;
+    json b = {{"model", req.model}, {"messages", messages}, {req.fields.max_tokens, req.max_tokens}};
+    if (req.fields.temperature) b["temperature"] = req.temperature;
+    if (req.fields.seed) b["seed"] = req.seed;
+    if (!req.reasoning_effort.empty()) b["reasoning_effort"] = req.reasoning_effort;
+    if (!req.fields.constrained || req.constraint == Constraint::None) return b;
     if (mode_ == "guided_choice") {
       if (req.constraint == Constraint::OneOf) b["guided_choice"] = req.choices;
       else b["guided_json"] = rating_schema(req);
@@ -83,8 +99,8 @@ class OpenAiWire : public WireFormat {
     if (status != 200 || (is_json && (j.contains("error") || j.value("object", "") == "error"))) {
       classify_status(status == 200 ? 500 : status, r);
       std::string message, code;
+      const json& e = is_json && j.contains("error") && j["error"].is_object() ? j["error"] : j;
       if (is_json) {
-        const json& e = j.contains("error") && j["error"].is_object() ? j["error"] : j;
         if (e.contains("message") && e["message"].is_string()) message = e["message"];
         if (e.contains("code") && e["code"].is_string()) code = e["code"];
       }
@@ -98,10 +114,7 @@ class OpenAiWire : public WireFormat {
       if (h != headers.end()) r.retry_after_s = std::atof(h->second.c_str()) / 1000.0;
       else if ((h = headers.find("retry-after")) != headers.end())
         r.retry_after_s = std::atof(h->second.c_str());
-      if (status == 400) {
-        for (const char* f : {"response_format", "json_schema", "guided", "structured_outputs", "grammar"})
-          if (message.find(f) != std::string::npos) r.constraint_rejected = true;
-      }
+      if (status == 400) r.refused = refused_field(is_json ? e : json::object(), message);
       return r;
     }
     if (!is_json) {
@@ -111,8 +124,11 @@ class OpenAiWire : public WireFormat {
       return r;
     }
     if (j.contains("usage") && j["usage"].is_object()) {
-      r.input_tokens = j["usage"].value("prompt_tokens", int64_t{0});
-      r.output_tokens = j["usage"].value("completion_tokens", int64_t{0});
+      const json& u = j["usage"];
+      r.input_tokens = token_count(u, "prompt_tokens");
+      r.output_tokens = token_count(u, "completion_tokens");  // reasoning tokens included
+      if (u.contains("completion_tokens_details") && u["completion_tokens_details"].is_object())
+        r.reasoning_tokens = token_count(u["completion_tokens_details"], "reasoning_tokens");
     }
     if (!j.contains("choices") || !j["choices"].is_array() || j["choices"].empty() ||
         !j["choices"][0].contains("message")) {
@@ -143,14 +159,13 @@ class OpenAiWire : public WireFormat {
   }
 
  private:
-  std::string mode_, max_tokens_field_;
+  std::string mode_;
 };
 
 }  // namespace
 
-std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode,
-                                             const std::string& max_tokens_field) {
-  return std::make_unique<OpenAiWire>(constrained_mode, max_tokens_field);
+std::unique_ptr<WireFormat> make_openai_wire(const std::string& constrained_mode) {
+  return std::make_unique<OpenAiWire>(constrained_mode);
 }
 
 }  // namespace erlvlm::teacher::wire

@@ -45,11 +45,16 @@ inline Reply json_reply(const nlohmann::json& j, int status = 200) {
 }
 
 // Gemini bodies.
-inline Reply gemini_text(const std::string& text, const std::string& finish = "STOP") {
+// thoughts >= 0: a thinking model's usage block (thoughtsTokenCount, not in candidatesTokenCount).
+inline Reply gemini_text(const std::string& text, const std::string& finish = "STOP", int thoughts = -1) {
+  nlohmann::json usage = {{"promptTokenCount", 300}, {"candidatesTokenCount", 7}, {"totalTokenCount", 307}};
+  if (thoughts >= 0) {
+    usage["thoughtsTokenCount"] = thoughts;
+    usage["totalTokenCount"] = 307 + thoughts;
+  }
   return json_reply({{"candidates", {{{"content", {{"role", "model"}, {"parts", {{{"text", text}}}}}},
                                       {"finishReason", finish}, {"index", 0}}}},
-                     {"usageMetadata", {{"promptTokenCount", 300}, {"candidatesTokenCount", 7},
-                                        {"totalTokenCount", 307}}}});
+                     {"usageMetadata", usage}});
 }
 inline Reply gemini_error(int code, const std::string& status, const std::string& message,
                           const std::string& retry_delay = "", const std::string& quota_id = "") {
@@ -63,14 +68,26 @@ inline Reply gemini_error(int code, const std::string& status, const std::string
                     code);
 }
 // OpenAI bodies.
-inline Reply openai_text(const std::string& text, const std::string& finish = "stop") {
+// reasoning >= 0: a reasoning model's usage block (completion_tokens includes the reasoning).
+inline Reply openai_text(const std::string& text, const std::string& finish = "stop", int reasoning = -1) {
+  nlohmann::json usage = {{"prompt_tokens", 250}, {"completion_tokens", 5}, {"total_tokens", 255}};
+  if (reasoning >= 0) {
+    usage["completion_tokens"] = 5 + reasoning;
+    usage["total_tokens"] = 255 + reasoning;
+    usage["completion_tokens_details"] = {{"reasoning_tokens", reasoning}};
+  }
   return json_reply({{"id", "x"}, {"object", "chat.completion"},
                      {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", text}}},
                                    {"finish_reason", finish}}}},
-                     {"usage", {{"prompt_tokens", 250}, {"completion_tokens", 5}, {"total_tokens", 255}}}});
+                     {"usage", usage}});
 }
-inline Reply openai_error(int code, const std::string& message, const std::string& err_code = "") {
-  return json_reply({{"error", {{"message", message}, {"type", "error"}, {"code", err_code}}}}, code);
+// param: the refused request field OpenAI names in error.param ("" = null).
+inline Reply openai_error(int code, const std::string& message, const std::string& err_code = "",
+                          const std::string& param = "") {
+  nlohmann::json p = param.empty() ? nlohmann::json(nullptr) : nlohmann::json(param);
+  return json_reply({{"error", {{"message", message}, {"type", "invalid_request_error"}, {"param", p},
+                                {"code", err_code}}}},
+                    code);
 }
 
 class FakeVlm {

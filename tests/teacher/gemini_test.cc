@@ -75,6 +75,41 @@ TEST(Gemini, ThinkingBudgetPerStage) {
   EXPECT_EQ(reqs[1].body["generationConfig"]["thinkingConfig"]["thinkingBudget"], 0);
 }
 
+// Gemini 3 takes a thinking level instead of a budget; the thought tokens it spends are output
+// tokens (usageMetadata.thoughtsTokenCount, outside candidatesTokenCount).
+TEST(Gemini, ThinkingLevelPerStageAndThoughtTokensCounted) {
+  FakeVlm server([](const Recorded& r, int) {
+    return r.has_image ? gemini_text("The drawer is open.", "STOP", 40) : gemini_text("Good", "STOP", 40);
+  });
+  auto t = make_teacher(fast_config("gemini", server.url(), {"teacher.analysis_thinking_level=low"}));
+  auto a = t->rate({one_frame()})[0];
+  ASSERT_TRUE(a.ok()) << a.error;
+  auto reqs = server.requests();
+  EXPECT_EQ(reqs[0].body["generationConfig"]["thinkingConfig"], json({{"thinkingLevel", "low"}}));
+  EXPECT_FALSE(reqs[1].body["generationConfig"].contains("thinkingConfig"));
+  EXPECT_EQ(a.stages[0].reasoning_tokens, 40);
+  EXPECT_EQ(a.reasoning_tokens, 80);
+  EXPECT_EQ(a.output_tokens, 2 * (7 + 40));
+  EXPECT_EQ(t->stats().reasoning_tokens, 80);
+  EXPECT_EQ(t->stats().input_tokens, 600);
+  EXPECT_NE(a.stages[0].sent.find("\"thinkingLevel\":\"low\""), std::string::npos) << a.stages[0].sent;
+}
+
+TEST(Gemini, ABudgetAndALevelForOneStageIsAnErrorBeforeAnyWork) {
+  auto cfg = fast_config("gemini", "http://127.0.0.1:9",
+                         {"teacher.rating_thinking_budget=0", "teacher.rating_thinking_level=low"});
+  try {
+    make_teacher(cfg);
+    ADD_FAILURE() << "no error";
+  } catch (const Error& e) {
+    EXPECT_NE(std::string(e.what()).find("teacher.rating_thinking_budget and teacher.rating_thinking_level"),
+              std::string::npos) << e.what();
+  }
+  // One stage with a budget and the other with a level is fine.
+  EXPECT_NO_THROW(make_teacher(fast_config("gemini", "http://127.0.0.1:9",
+                                           {"teacher.rating_thinking_budget=0", "teacher.analysis_thinking_level=high"})));
+}
+
 TEST(Gemini, RetriesA429HonouringRetryInfo) {
   FakeVlm server([](const Recorded& r, int i) {
     if (i == 0) return gemini_error(429, "RESOURCE_EXHAUSTED", "quota", "0.3s", "GenerateRequestsPerMinute");

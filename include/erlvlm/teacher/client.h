@@ -91,4 +91,10 @@ struct BaseUrl {
 };
 BaseUrl parse_base_url(const std::string& url, const std::string& origin);
 
+// The output cap's field for teacher.max_tokens_field=`setting`: the setting itself, or for
+// "auto" max_completion_tokens at OpenAI's own endpoint (api.openai.com, where max_tokens is
+// deprecated and refused by the reasoning models) and max_tokens elsewhere (llama.cpp reads only
+// max_tokens).
+std::string max_tokens_field(const std::string& setting, const BaseUrl& base);
+
 }  // namespace erlvlm::teacher

@@ -57,38 +57,38 @@ struct StageRecord {
   std::string text;  // raw answer text (an excerpt when it was over teacher.max_answer_bytes)
   double latency_s = 0;
   int64_t input_tokens = 0;
-  int64_t output_tokens = 0;
+  int64_t output_tokens = 0;     // every generated token, reasoning_tokens included
+  int64_t reasoning_tokens = 0;  // of those, the model's thinking (OpenAI reasoning, Gemini thoughts)
   int attempts = 0;  // HTTP requests made for this stage
+  // The generation fields the last request carried, as JSON (e.g. {"max_completion_tokens":
+  // 1024,"seed":0}): what the server was sent after any field it refused was dropped or renamed.
+  std::string sent;
 };
 
-struct RatingAnswer {
-  std::optional<int> rating;         // 0 = worst .. n-1; empty on failure
-  std::vector<int> transition_ratings;  // multi-frame segments: one per transition (rating = last)
-  std::string label;                 // the label of `rating`
+// What every answer carries, rated or failed.
+struct Answer {
   Failure failure = Failure::None;
   std::string error;                 // one line, why it failed (never contains a key)
   std::vector<StageRecord> stages;
   double latency_s = 0;              // wall time of the whole query
-  int64_t input_tokens = 0, output_tokens = 0;
+  int64_t input_tokens = 0, output_tokens = 0, reasoning_tokens = 0;  // sums over the stages
   bool cached = false;               // served from the answer store: no request, no cost
   bool counted_against_budget = false;
   std::string key;                   // the store key (content hash), empty for synthetic
-  bool ok() const { return failure == Failure::None && rating.has_value(); }
   const std::string& analysis() const;  // text of the first stage ("" if none)
+};
+
+struct RatingAnswer : Answer {
+  std::optional<int> rating;         // 0 = worst .. n-1; empty on failure
+  std::vector<int> transition_ratings;  // multi-frame segments: one per transition (rating = last)
+  std::string label;                 // the label of `rating`
+  bool ok() const { return failure == Failure::None && rating.has_value(); }
 };
 
 // Preference between two segments: 0 = the first is better, 1 = the second, -1 = unsure / no
 // difference (an answer, not a failure; the preference model discards it).
-struct PreferenceAnswer {
+struct PreferenceAnswer : Answer {
   std::optional<int> preference;
-  Failure failure = Failure::None;
-  std::string error;
-  std::vector<StageRecord> stages;
-  double latency_s = 0;
-  int64_t input_tokens = 0, output_tokens = 0;
-  bool cached = false;
-  bool counted_against_budget = false;
-  std::string key;
   bool ok() const { return failure == Failure::None && preference.has_value(); }
 };
 
@@ -98,6 +98,8 @@ struct TeacherStats {
   int64_t requests = 0;        // HTTP requests sent (including retries)
   int64_t retries = 0;
   int64_t budget_used = 0;
+  // Tokens of the requests sent (answers from the store cost none); output includes reasoning.
+  int64_t input_tokens = 0, output_tokens = 0, reasoning_tokens = 0;
   std::map<std::string, int64_t> failures;  // by failure_name
 };
 
