@@ -11,6 +11,9 @@ endif()
 option(ERLVLM_BUILD_TESTS "Build the GoogleTest suites" ON)
 option(ERLVLM_BUILD_BENCH "Build the Google Benchmark programs" ON)
 
+# Every library also goes into the Python extension (a shared object).
+set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+
 find_program(CCACHE_PROGRAM ccache)
 if(CCACHE_PROGRAM)
   set(CMAKE_CXX_COMPILER_LAUNCHER ${CCACHE_PROGRAM})
@@ -31,7 +34,7 @@ include_directories(${CMAKE_SOURCE_DIR}/include)
 
 # Modules, in dependency order (each may use only the ones before it):
 # core <- env, teacher, reward <- rl <- train <- apps.
-foreach(module core env teacher reward rl train)
+foreach(module core compute env teacher reward rl train)
   add_subdirectory(src/${module})
 endforeach()
 
@@ -48,3 +51,4 @@ if(ERLVLM_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
 endif()
+

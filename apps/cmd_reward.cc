@@ -105,7 +105,7 @@ void run_fit(const FitArgs& a) {
   NetSpec spec = net_spec_from(config);
   const fs::path out = model_out_dir(a.out, a.data, a.force);
   const int threads = compute_threads_from(config);
-  set_compute_threads(threads);
+  compute::set_compute_threads(threads);
 
   DatasetLoadOptions load;
   load.allow_outside_paths = a.allow_outside_paths;
@@ -170,7 +170,7 @@ void run_predict(const PredictArgs& a) {
   if (a.data.empty() == a.images.empty()) throw Error("reward predict needs either --data DIR or IMAGE paths");
   if (a.threads < 0 || a.threads > kMaxThreads)
     throw Error("--threads must be in 0.." + std::to_string(kMaxThreads) + " (0 = all cores), got " + std::to_string(a.threads));
-  set_compute_threads(a.threads);
+  compute::set_compute_threads(a.threads);
   RewardEnsemble ensemble = RewardEnsemble::load(a.model);
   if (ensemble.spec().kind != NetKind::Cnn) throw Error(a.model + ": predict takes images; this model is a state-action MLP");
   const int64_t size = ensemble.spec().image_size;

@@ -6,7 +6,7 @@
 #include "commands.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
 
 namespace {
 
@@ -24,7 +24,7 @@ std::string version_text() {
 int main(int argc, char** argv) {
   erlvlm::flush_subnormals_to_zero();
   erlvlm::keep_freed_memory_for_reuse();
-  erlvlm::reward::cache_large_cpu_blocks();
+  erlvlm::compute::cache_large_cpu_blocks();
   CLI::App app{"erlvlm: reinforcement learning from vision-language-model ratings (ERL-VLM)"};
   app.require_subcommand(1);
   app.set_version_flag("--version", version_text, "print the version, this CPU's kernel level and the build");

@@ -25,11 +25,10 @@ max_episode_steps: 500
 replay_capacity: 200000
 store_frames: true
 compress_frames: true
-# Not in the paper: the reward CNN's inference (each step's reward, relabelling 200,000 frames
-# per session) in bfloat16 where the CPU has AVX512-BF16 (~2.6x the fp32 speed; rewards within
-# ~3e-3 of fp32, mean 5e-4; tests/reward/ensemble_test.cc), in fp32 on other CPUs; config.yaml
-# records which. Fits stay fp32. reward_infer_precision=fp32 for float inference everywhere.
-reward_infer_precision: auto
+# The reward CNN's inference in fp32, as the paper. bf16 (auto: where the CPU has AVX512-BF16)
+# is about twice as fast but errs by up to 2.7% of the learned reward's spread along expert
+# episodes (docs/REWARD.md, "bf16 inference"); reward_infer_precision=auto to take it.
+reward_infer_precision: fp32
 sac:
   hidden: 256
   layers: 3

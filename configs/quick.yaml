@@ -12,9 +12,9 @@ eval_frequency: 2000
 num_eval_episodes: 1          # from the fixed start the deterministic policy repeats one episode: 5 gave the
                               # same metrics in 5x the evaluation time; with init=random give more
 save_interval: 2000
-image_size: 64
+image_size: 71                # 47 + 24k: the reward CNN reads every pixel (docs/REWARD.md)
 max_episode_steps: 200
-store_frames: true            # 64x64x3 = 12 KB a step
+store_frames: true            # 71x71x3 = 15 KB a step
 # Not in the paper: the learned reward's range collapsed to ~0.003 along an expert episode in a
 # 30k-step run (the rating model sees min-max normalised returns only), too little signal for SAC
 # next to its entropy bonus; standardising it over the buffer made drawer-open succeed by 4k steps.

@@ -13,6 +13,10 @@ function(erlvlm_add_test_suite name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endfunction()
 
-foreach(module core env teacher reward rl train)
+foreach(module core compute env teacher reward rl train)
   add_subdirectory(${module})
 endforeach()
+
+# The dependency rule between modules (src/<module>, include/erlvlm/<module>) as a test.
+add_test(NAME ModuleLayering
+         COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -P ${CMAKE_SOURCE_DIR}/tests/layering/check_layering.cmake)

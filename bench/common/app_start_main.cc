@@ -4,12 +4,12 @@
 #include <benchmark/benchmark.h>
 
 #include "erlvlm/core/system.h"
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
 
 int main(int argc, char** argv) {
   erlvlm::flush_subnormals_to_zero();
   erlvlm::keep_freed_memory_for_reuse();
-  erlvlm::reward::cache_large_cpu_blocks();
+  erlvlm::compute::cache_large_cpu_blocks();
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();
   benchmark::Shutdown();

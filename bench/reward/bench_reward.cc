@@ -10,13 +10,16 @@
 #include <cstdlib>
 
 #include "erlvlm/core/system.h"
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/trainer.h"
 #include "conv_infer_kernel.h"
 #include "conv_grad_kernel.h"
+#include "kernel_level.h"
 
 using namespace erlvlm::reward;
+using erlvlm::compute::set_compute_threads;
 
 namespace {
 
@@ -107,7 +110,7 @@ void run_conv_layer(benchmark::State& state) {
 
 void BM_ConvLayer(benchmark::State& state) {
   const bool bf16 = state.range(1) != 0;
-  if (!kernels::inference_kernels_available(bf16)) return state.SkipWithError("this CPU lacks the kernels' instructions");
+  if (kernels::level() < kernels::level_for(bf16)) return state.SkipWithError("this CPU level lacks the kernels' instructions");
   if (bf16) return run_conv_layer<uint16_t>(state);
   run_conv_layer<float>(state);
 }
@@ -136,7 +139,7 @@ struct LayerGradients {
 // convolution_backward (0). Args: the layer (1-4), by hand.
 void BM_ConvWeightGrad(benchmark::State& state) {
   const bool by_hand = state.range(1) != 0;
-  if (by_hand && !kernels::conv_weight_grad_available()) return state.SkipWithError("neither AVX-512 nor AVX2 on this CPU");
+  if (by_hand && kernels::level() < kernels::level_for(false)) return state.SkipWithError("neither AVX-512 nor AVX2 at this CPU level");
   const LayerGradients l(state.range(0));
   const auto& s = l.s;
   auto dw = torch::empty({s.filters, s.kernel, s.kernel, s.channels}), db = torch::empty({s.filters});
@@ -153,31 +156,8 @@ void BM_ConvWeightGrad(benchmark::State& state) {
   state.counters["GFLOP/s"] = benchmark::Counter(l.flops() * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
 }
 
-// One layer's input gradient, by hand (arg 1 = 1; AVX2 CPUs without AVX-512) or by oneDNN
-// (0). Args: the layer (2-4: conv1's is never needed), by hand.
-void BM_ConvInputGrad(benchmark::State& state) {
-  const bool by_hand = state.range(1) != 0;
-  if (by_hand && !kernels::conv_input_grad_available()) return state.SkipWithError("by hand on AVX2 CPUs without AVX-512");
-  const LayerGradients l(state.range(0));
-  const auto& s = l.s;
-  const auto w = l.w.contiguous();  // the kernel reads torch's default layout
-  auto dx = torch::empty_like(l.x);
-  for (auto _ : state) {
-    if (by_hand) {
-      kernels::conv_input_grad(l.dy.data_ptr<float>(), w.data_ptr<float>(), l.n, s.input, s.input, s.channels,
-                               s.filters, s.kernel, s.stride, dx.data_ptr<float>());
-    } else {
-      benchmark::DoNotOptimize(at::convolution_backward(l.dy, l.x, l.w, c10::nullopt, {s.stride, s.stride}, {0, 0},
-                                                        {1, 1}, false, {0, 0}, 1, {true, false, false}));
-    }
-  }
-  state.counters["GFLOP/s"] = benchmark::Counter(l.flops() * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
-}
-
 }  // namespace
 
-BENCHMARK(BM_ConvInputGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{2, 3, 4}, {0, 1}})
-    ->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ConvWeightGrad)->ArgNames({"layer", "by_hand"})->ArgsProduct({{1, 2, 3, 4}, {0, 1}})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_ConvLayer)->ArgNames({"layer", "bf16"})->ArgsProduct({{0, 1, 2, 3, 4}, {0, 1}})
@@ -193,7 +173,7 @@ int main(int argc, char** argv) {
   erlvlm::flush_subnormals_to_zero();
   if (!set("ERLVLM_DEFAULT_MALLOC")) {
     erlvlm::keep_freed_memory_for_reuse();
-    if (!set("ERLVLM_NO_BLOCK_CACHE")) cache_large_cpu_blocks();
+    if (!set("ERLVLM_NO_BLOCK_CACHE")) erlvlm::compute::cache_large_cpu_blocks();
   }
   benchmark::Initialize(&argc, argv);
   benchmark::RunSpecifiedBenchmarks();

@@ -3,7 +3,7 @@
 // Arguments: OpenMP threads (oneDNN: the policies' sgemm) and OpenBLAS threads.
 #include <benchmark/benchmark.h>
 
-#include "erlvlm/reward/ensemble.h"
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/rl/dense.h"
 #include "erlvlm/rl/sac.h"
 
@@ -24,7 +24,7 @@ void fill(ReplayBuffer& buf, int64_t n) {
 }
 
 void BM_SacUpdate(benchmark::State& state) {
-  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
+  erlvlm::compute::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(1)));
   ReplayBuffer buf(100000, 39, 4);
   fill(buf, 100000);
   SacAgent agent(39, 4, SacSettings{}, 1);
@@ -39,7 +39,7 @@ void BM_SacUpdate(benchmark::State& state) {
 // between updates (untimed), so each update starts with cold caches. Arg: OpenMP threads.
 void BM_SacUpdateColdCaches(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(0));
-  erlvlm::reward::set_compute_threads(threads);
+  erlvlm::compute::set_compute_threads(threads);
   ReplayBuffer buf(100000, 39, 4);
   fill(buf, 100000);
   SacAgent agent(39, 4, SacSettings{}, 1);
@@ -49,7 +49,7 @@ void BM_SacUpdateColdCaches(benchmark::State& state) {
   char sink = 0;
   for (auto _ : state) {
     state.PauseTiming();
-    erlvlm::reward::run_per_core(threads, [&](int64_t k) {
+    erlvlm::compute::run_per_core(threads, [&](int64_t k) {
       auto& j = junk[k];
       for (size_t i = 0; i < j.size(); i += 64) j[i] = static_cast<char>(j[i] + 1);
     });
@@ -62,7 +62,7 @@ void BM_SacUpdateColdCaches(benchmark::State& state) {
 }
 
 void BM_StateEntropyUpdate(benchmark::State& state) {
-  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(2)));
+  erlvlm::compute::set_compute_threads(static_cast<int>(state.range(0)), static_cast<int>(state.range(2)));
   const int64_t stored = state.range(1);
   ReplayBuffer buf(stored, 39, 4);
   fill(buf, stored);
@@ -75,7 +75,7 @@ void BM_StateEntropyUpdate(benchmark::State& state) {
 
 // One exploration action (batch 1 through the actor), as the loop takes at every step.
 void BM_Act(benchmark::State& state) {
-  erlvlm::reward::set_compute_threads(static_cast<int>(state.range(0)), -1);
+  erlvlm::compute::set_compute_threads(static_cast<int>(state.range(0)), -1);
   SacAgent agent(39, 4, SacSettings{}, 1);
   std::vector<float> obs(39, 0.1f), action(4);
   for (auto _ : state) agent.act(obs.data(), action.data(), true);
@@ -86,7 +86,7 @@ BENCHMARK(BM_Act)->ArgName("threads")->Arg(1)->Arg(2)->Unit(benchmark::kMicrosec
 // libtorch runs it) or on oneDNN (rl::sgemm, what the policies use). Argument: threads.
 void BM_Gemm(benchmark::State& state, bool onednn) {
   const int threads = static_cast<int>(state.range(0));
-  erlvlm::reward::set_compute_threads(onednn ? threads : 1, onednn ? -1 : threads);
+  erlvlm::compute::set_compute_threads(onednn ? threads : 1, onednn ? -1 : threads);
   auto a = torch::randn({512, 256}), b = torch::randn({256, 256}), c = torch::empty({512, 256});
   for (auto _ : state) {
     if (onednn)

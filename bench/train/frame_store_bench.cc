@@ -67,7 +67,7 @@ void BM_Relabel(benchmark::State& state) {
   if (bf16 && !cpu_has_native_bf16()) return state.SkipWithError("no AVX512-BF16 on this CPU");
   const auto& f = frames();
   const int64_t count = 2048, batch = 256, frame_bytes = static_cast<int64_t>(f[0].size());
-  reward::set_compute_threads(static_cast<int>(state.range(0)));
+  compute::set_compute_threads(static_cast<int>(state.range(0)));
   train::CompressedFrames store(count, frame_bytes);
   for (int64_t slot = 0; slot < count; ++slot) store.put(slot, f[slot % 10].data());
   reward::RewardEnsemble ensemble{reward::NetSpec{}};

@@ -5,4 +5,3 @@ add_library(erlvlm_core STATIC config.cc gnuplot.cc image.cc progress.cc system.
 target_include_directories(erlvlm_core PUBLIC ${CMAKE_SOURCE_DIR}/include)
 target_link_libraries(erlvlm_core PUBLIC yaml-cpp fmt::fmt nlohmann_json::nlohmann_json
                                   Threads::Threads OpenMP::OpenMP_CXX PRIVATE PkgConfig::STB)
-set_target_properties(erlvlm_core PROPERTIES POSITION_INDEPENDENT_CODE ON)

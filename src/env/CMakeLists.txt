@@ -17,4 +17,3 @@ add_library(erlvlm_env STATIC
 target_include_directories(erlvlm_env PUBLIC ${CMAKE_SOURCE_DIR}/include ${MUJOCO_INCLUDE_DIR}
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(erlvlm_env PUBLIC erlvlm_core ${MUJOCO_LIBRARY} PRIVATE PkgConfig::EGL)
-set_target_properties(erlvlm_env PROPERTIES POSITION_INDEPENDENT_CODE ON)

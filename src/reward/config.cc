@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <thread>
 
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 
@@ -27,7 +28,10 @@ std::string loss_kind_name(LossKind kind) {
 ConfigSchema reward_config_schema() {
   ConfigSchema s;
   s.add_string("reward_net", "cnn", "reward network: image CNN or state-action MLP", {"cnn", "mlp"})
-      .add_int("image_size", 224, "images are resized to image_size x image_size")
+      .add_int("image_size", 224,
+               "frames are image_size x image_size. The reward CNN reads every pixel only at 47 + 24k "
+               "(47, 71, 95, ..., 215, 239); it resizes other sizes by area to the one below "
+               "(224 -> 215, the net 224 builds; 64 -> 47), so every pixel counts")
       .add_int("ensemble_size", 3, "members of the reward ensemble (reward = their mean)")
       .add_int("reward_hidden", 256, "MLP reward net: hidden width")
       .add_int("reward_layers", 3, "MLP reward net: hidden layers")
@@ -77,10 +81,7 @@ FitSettings fit_settings_from(const Config& c) {
 }
 
 int compute_threads_from(const Config& c) {
-  const int64_t threads = c.get_int("threads");
-  if (threads < 0 || threads > kMaxThreads)
-    throw Error("threads must be in 0.." + std::to_string(kMaxThreads) + " (0 = all cores), got " + std::to_string(threads));
-  return threads == 0 ? static_cast<int>(std::max(1u, std::thread::hardware_concurrency())) : static_cast<int>(threads);
+  return compute::resolve_compute_threads(c.get_int("threads"), kMaxThreads, "threads");
 }
 
 NetSpec net_spec_from(const Config& c) {

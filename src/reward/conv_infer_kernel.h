@@ -1,19 +1,15 @@
 #pragma once
 // The image CNN's inference by hand (and, in float, a fit's forward: ConvReluByHand in
-// ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two products per float
-// lane) or in float (AVX-512 FMAs; AVX2's on CPUs without AVX-512: float_isa.h). oneDNN's
-// kernels ran conv1 (3 input channels) at a fraction of the machine's speed and the later
-// layers at about half of what these loops reach (bench_reward's BM_ConvLayer: 340-420 GFLOP/s
-// a core in bf16, against 422 for vdpbf16ps alone, on an AVX512-BF16 CPU); here every layer
-// broadcasts each input (a pair of them in bf16) once against up to 64 filters, accumulates in
-// float, and fuses the bias and the ReLU into the store. On AVX2 (16 registers of 8 lanes) a
-// pass takes one block of 16 filters over 6 pixels that may span rows: 78-85 GFLOP/s a core on
-// a Zen 2 VM in every layer, against oneDNN's ~52 over the whole net. Given a reference image
-// (a run's first frame), ImageNets computes only the boxes of each layer that an image's
-// differences from it reach (ConvRelu::run_box): relabelling 1.9-2.6x faster on expert
-// episodes' frames, the same rewards bit for bit. A torch-free translation
-// unit: the vector code is compiled per function (target attributes) and reached only where the
-// CPU has what the precision needs (inference_kernels_available).
+// ensemble.cc), in bfloat16 (AVX512-BF16 dot products, vdpbf16ps: two products per float lane)
+// or in float (AVX-512 FMAs, or AVX2's on CPUs without AVX-512). Every layer broadcasts each
+// input (a pair of them in bf16) once against up to 64 filters, accumulates in float, and fuses
+// the bias and the ReLU into the store; oneDNN's kernels ran conv1 (3 input channels) at a
+// fraction of the machine's speed and the later layers at about half of these loops' (bench_reward's
+// BM_ConvLayer, docs/PERFORMANCE.md). Given a reference image (a run's first frame), ImageNets
+// computes only the boxes of each layer that an image's differences from it reach
+// (ConvRelu::run_box, image_nets_reference.cc): the same rewards bit for bit, faster relabelling.
+// Torch-free. Which loops run is kernel_level.h's one choice: level() >= level_for(bf16), each
+// instruction set's loops in a file of their own (conv_infer_avx512.cc, conv_infer_avx2.cc).
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
@@ -29,10 +25,6 @@ inline uint16_t bf16_bits(float f) {
   std::memcpy(&u, &f, sizeof u);
   return static_cast<uint16_t>((u + 0x7FFFu + ((u >> 16) & 1u)) >> 16);
 }
-
-// Whether this CPU runs the kernels of one precision: bf16 needs AVX512-BF16, float AVX-512F
-// and BW (every AVX-512 server CPU since 2017 has both) or else AVX2 and FMA.
-bool inference_kernels_available(bool bf16);
 
 // The element type of a precision's images and activations: bfloat16 bits (uint16_t) or float.
 // A convolution without padding, max(conv + bias, 0), over channels-last images, for one or

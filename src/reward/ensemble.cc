@@ -1,19 +1,14 @@
 #include "erlvlm/reward/ensemble.h"
 
-#include <dlfcn.h>
-#include <ATen/ThreadLocalState.h>
 #include <ATen/autocast_mode.h>
 #include <yaml-cpp/yaml.h>
 
 #include <cmath>
 #include <cstring>
-#include <condition_variable>
-#include <memory>
-#include <mutex>
-#include <exception>
 #include <filesystem>
-#include <thread>
+#include <memory>
 
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/core/config.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
@@ -21,19 +16,12 @@
 #include "conv_infer_kernel.h"
 #include "conv_shape.h"
 #include "conv_grad_kernel.h"
+#include "kernel_level.h"
 
 namespace erlvlm::reward {
 namespace fs = std::filesystem;
 
 namespace {
-// OpenMP's per-thread thread count (libgomp is loaded by libtorch; looked up, not linked).
-void set_omp_threads(int n) {
-  using SetThreads = void (*)(int);
-  static auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "omp_set_num_threads"));
-  if (fn) fn(n);
-}
-
-
 // The reference's fanin_init: U(-1/sqrt(fan_in), 1/sqrt(fan_in)) with fan_in = in*k*k, bias 0.
 void fanin_init(torch::nn::Conv2d& conv) {
   torch::NoGradGuard g;
@@ -46,9 +34,9 @@ void fanin_init(torch::nn::Conv2d& conv) {
 // A training convolution with its ReLU, max(conv(x) + bias, 0), float, channels-last, no
 // padding: the forward by hand (ConvF32, the inference's loops; bias and ReLU fused into its
 // store), the weight and bias gradients by hand (conv_grad_kernel.h), the input gradient by
-// hand on AVX2 CPUs (input channels a multiple of 16: conv1's is never needed) and oneDNN's on
-// AVX-512 ones. Against oneDNN's forward, torch's in-place ReLU and its threshold_backward
-// pass: a fit step 5-8% faster on the Intel VM (docs/TRAIN.md).
+// oneDNN (an AVX2 kernel for it gained nothing measurable in a fit step: docs/PERFORMANCE.md).
+// Against oneDNN's forward, torch's in-place ReLU and its threshold_backward pass: a faster fit
+// step (bench_reward's BM_FitStep; docs/TRAIN.md).
 struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
   static torch::Tensor forward(torch::autograd::AutogradContext* ctx, const torch::Tensor& x_in,
                                const torch::Tensor& weight, const torch::Tensor& bias, int64_t stride) {
@@ -90,36 +78,41 @@ struct ConvReluByHand : torch::autograd::Function<ConvReluByHand> {
                               weight.size(0), weight.size(2), stride, dw.data_ptr<float>(), db.data_ptr<float>(),
                               out.data_ptr<float>(), input_grad ? dy.data_ptr<float>() : nullptr);
     torch::Tensor dx;
-    if (input_grad && kernels::conv_input_grad_available() && x.size(1) % 16 == 0) {
-      dx = torch::empty_like(x);  // channels-last, as x
-      const auto w = weight.detach().contiguous();
-      const int64_t height = x.size(2), width = x.size(3), channels = x.size(1), filters = weight.size(0);
-      const int64_t in_image = height * width * channels, out_image = dy.size(2) * dy.size(3) * filters;
-      // Images spread over the compute threads (a preference fit's backward runs on all of them;
-      // a rating fit's half-batches on one each, where this runs inline).
-      at::parallel_for(0, x.size(0), 1, [&](int64_t lo, int64_t hi) {
-        kernels::conv_input_grad(dy.data_ptr<float>() + lo * out_image, w.data_ptr<float>(), hi - lo, height, width,
-                                 channels, filters, weight.size(2), stride, dx.data_ptr<float>() + lo * in_image);
-      });
-    } else if (input_grad) {
+    if (input_grad)
       dx = std::get<0>(at::convolution_backward(dy, x, weight, c10::nullopt, {stride, stride}, {0, 0}, {1, 1}, false,
                                                 {0, 0}, 1, {true, false, false}));
-    }
     return {dx, dw, db, torch::Tensor()};
   }
 };
 
-// One of the net's convolutions and its ReLU: in a float fit on an AVX-512 or AVX2 CPU through
-// ConvReluByHand, otherwise the module's own forward (inference, bf16 autocast, other CPUs).
+// One of the net's convolutions and its ReLU: in a float fit where the float kernels run
+// (kernel_level.h) through ConvReluByHand, otherwise the module's own forward (inference,
+// bf16 autocast, baseline CPUs).
 torch::Tensor conv_relu(torch::nn::Conv2d& conv, const torch::Tensor& x) {
-  static const bool by_hand = kernels::conv_weight_grad_available() && kernels::inference_kernels_available(false);
-  const bool fit = by_hand && torch::GradMode::is_enabled() && conv->weight.requires_grad() &&
+  const bool fit = kernels::level() >= kernels::level_for(false) && torch::GradMode::is_enabled() && conv->weight.requires_grad() &&
                    x.scalar_type() == torch::kFloat32 && !at::autocast::is_cpu_enabled() &&
                    conv->weight.size(0) % 16 == 0;  // no padding: the net's convolutions have none
   if (!fit) return conv(x).relu_();  // in place: a convolution's backward needs its input, not its output
   return ConvReluByHand::apply(x, conv->weight, conv->bias, (*conv->options.stride())[0]);
 }
 }  // namespace
+
+int64_t covered_image_size(int64_t image_size) {
+  if (image_size < kMinImageSize)
+    throw Error("image_size " + std::to_string(image_size) + " is too small for the reward CNN (at least " +
+                std::to_string(kMinImageSize) + ")");
+  // Covered: each layer's windows end exactly at its input's last row ((in - kernel) % stride == 0).
+  auto covered = [](int64_t side) {
+    for (const auto& [kernel, stride] : {std::pair<int64_t, int64_t>{5, 3}, {3, 2}, {3, 2}, {3, 2}}) {
+      if ((side - kernel) % stride != 0) return false;
+      side = conv_output_size(side, kernel, stride);
+    }
+    return true;
+  };
+  int64_t size = image_size;
+  while (!covered(size)) --size;  // 47 is covered
+  return size;
+}
 
 ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
   using torch::nn::Conv2dOptions;
@@ -167,10 +160,11 @@ MlpRewardNetImpl::MlpRewardNetImpl(int64_t input_dim, int64_t hidden, int64_t la
 torch::Tensor MlpRewardNetImpl::forward(const torch::Tensor& x) { return body->forward(x).squeeze(1); }
 
 RewardEnsemble::RewardEnsemble(const NetSpec& spec, uint64_t seed) : spec_(spec) {
+  if (spec.kind == NetKind::Cnn) input_size_ = covered_image_size(spec.image_size);
   torch::manual_seed(seed);
   for (int64_t m = 0; m < spec.ensemble_size; ++m) {
     if (spec.kind == NetKind::Cnn) {
-      ImageRewardNet net(spec.image_size);
+      ImageRewardNet net(input_size_);
       modules_.push_back(net.ptr());
       members_.emplace_back(net);
     } else {
@@ -196,7 +190,7 @@ void RewardEnsemble::train_mode(bool on) {
 torch::Tensor RewardEnsemble::member_rewards(int64_t member, const torch::Tensor& frames) {
   if (frames.scalar_type() == torch::kUInt8) {
     torch::Tensor input;
-    image_input(frames, nullptr, 0, frames.size(0), input);
+    image_input(frames, nullptr, 0, frames.size(0), input, true, torch::kFloat32, input_size_);
     return members_[member].forward(input);
   }
   // bf16 images come from a bf16 fit (reward_fit_precision); anything else runs in float.
@@ -218,12 +212,12 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
     if (cores && end - start >= 2) {
       // One half of the chunk per core, every member on each half; each core converts its
       // half into its slice of the one reused input buffer (sized by the first call).
-      image_input(frames, nullptr, start, end - start, input_buffer_, /*fill=*/false, dtype);
+      image_input(frames, nullptr, start, end - start, input_buffer_, /*fill=*/false, dtype, input_size_);
       const int64_t mid = (end - start) / 2;
-      run_per_core(2, [&](int64_t k) {
+      compute::run_per_core(2, [&](int64_t k) {
         const int64_t lo = k == 0 ? 0 : mid, hi = k == 0 ? mid : end - start;
         auto part = input_buffer_.slice(0, lo, hi);
-        image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype);
+        image_input(frames, nullptr, start + lo, hi - lo, part, true, dtype, input_size_);
         if (own) return own_image_rewards(part, out, start + lo);
         for (int64_t m = 0; m < size(); ++m)
           out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
@@ -233,16 +227,16 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
       // 1.6 ms on two OpenMP threads and 2.0 ms with the members spread over the cores.
       const int before = torch::get_num_threads();
       const bool one_core = before >= 2 && spec_.kind == NetKind::Cnn;
-      if (one_core) set_omp_threads(1);
+      if (one_core) compute::set_omp_threads(1);
       // Images go through the reused buffer: fresh pages cost more than the conversion here.
-      if (images) image_input(frames, nullptr, start, end - start, input_buffer_, true, dtype);
+      if (images) image_input(frames, nullptr, start, end - start, input_buffer_, true, dtype, input_size_);
       auto x = images ? input_buffer_ : frames.slice(0, start, end).to(torch::kFloat32);
       if (own) {
         own_image_rewards(x, out, start);
       } else {
         for (int64_t m = 0; m < size(); ++m) out[m].slice(0, start, end).copy_(members_[m].forward(x));
       }
-      if (one_core) set_omp_threads(before);
+      if (one_core) compute::set_omp_threads(before);
     }
   }
   return out;
@@ -266,8 +260,7 @@ void RewardEnsemble::set_reference_frame(const torch::Tensor& frame) {
 }
 
 bool RewardEnsemble::own_inference() const {
-  static const bool f32 = kernels::inference_kernels_available(false), bf16 = kernels::inference_kernels_available(true);
-  return spec_.kind == NetKind::Cnn && (bf16_ ? bf16 : f32);
+  return spec_.kind == NetKind::Cnn && kernels::level() >= kernels::level_for(bf16_);
 }
 
 namespace {
@@ -313,10 +306,10 @@ void RewardEnsemble::pack_inference_nets() {
     std::vector<torch::Tensor> kept;
     if (bf16_) {
       if (!bf16_nets_) bf16_nets_ = std::make_shared<kernels::ImageNets<uint16_t>>();
-      bf16_nets_->pack(inference_members<uint16_t>(modules_, kept), spec_.image_size);
+      bf16_nets_->pack(inference_members<uint16_t>(modules_, kept), input_size_);
     } else {
       if (!f32_nets_) f32_nets_ = std::make_shared<kernels::ImageNets<float>>();
-      f32_nets_->pack(inference_members<float>(modules_, kept), spec_.image_size);
+      f32_nets_->pack(inference_members<float>(modules_, kept), input_size_);
     }
   }
   if (reference_given_) return;
@@ -324,7 +317,8 @@ void RewardEnsemble::pack_inference_nets() {
   // Converted as every input is (image_input), so that equal frames give equal inputs.
   torch::Tensor input;
   if (reference_frame_.defined())
-    image_input(reference_frame_.unsqueeze(0), nullptr, 0, 1, input, true, bf16_ ? torch::kBFloat16 : torch::kFloat32);
+    image_input(reference_frame_.unsqueeze(0), nullptr, 0, 1, input, true, bf16_ ? torch::kBFloat16 : torch::kFloat32,
+                input_size_);
   if (bf16_)
     bf16_nets_->set_reference(input.defined() ? reinterpret_cast<const uint16_t*>(input.data_ptr<at::BFloat16>()) : nullptr);
   else
@@ -398,178 +392,6 @@ RewardEnsemble RewardEnsemble::load(const std::string& dir) {
     }
   }
   return ens;
-}
-
-namespace {
-// One image's three colour planes (uint8, `pixels` each) -> interleaved pixels in [0, 1] (the
-// channels-last layout), float into `f32` or bfloat16 into `bf16` (the other null). Compiled
-// for several x86 levels and picked at load time: the AVX-512 version is ~2x the baseline's
-// speed, near this VM's memory bandwidth.
-#if defined(__x86_64__) && defined(__GNUC__)
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
-#endif
-void planes_to_pixels(const uint8_t* __restrict red, const uint8_t* __restrict green,
-                      const uint8_t* __restrict blue, int64_t pixels, float* __restrict f32,
-                      uint16_t* __restrict bf16) {
-  constexpr float kScale = 1.0f / 255.0f;  // the same float torch's uint8 * (1.0 / 255) uses
-  if (f32) {
-    for (int64_t p = 0; p < pixels; ++p) {
-      f32[3 * p] = static_cast<float>(red[p]) * kScale;
-      f32[3 * p + 1] = static_cast<float>(green[p]) * kScale;
-      f32[3 * p + 2] = static_cast<float>(blue[p]) * kScale;
-    }
-    return;
-  }
-  for (int64_t p = 0; p < pixels; ++p) {
-    bf16[3 * p] = kernels::bf16_bits(static_cast<float>(red[p]) * kScale);
-    bf16[3 * p + 1] = kernels::bf16_bits(static_cast<float>(green[p]) * kScale);
-    bf16[3 * p + 2] = kernels::bf16_bits(static_cast<float>(blue[p]) * kScale);
-  }
-}
-}  // namespace
-
-void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
-                 torch::Tensor& out, bool fill, torch::ScalarType dtype) {
-  if (dtype != torch::kFloat32 && dtype != torch::kBFloat16) throw Error("reward net input: float or bfloat16 only");
-  if (images.scalar_type() != torch::kUInt8 || images.dim() < 4 || images.size(-3) != 3)
-    throw Error("reward net input: expected uint8 images [N, ..., 3, S, S]");
-  const int64_t height = images.size(-2), width = images.size(-1), plane = height * width;
-  const int64_t n = images.size(0);
-  const int64_t frames_per_row = n == 0 ? 0 : images.numel() / (n * 3 * plane);
-  const std::vector<int64_t> shape{count * frames_per_row, 3, height, width};
-  if (!out.defined() || out.scalar_type() != dtype || out.sizes() != shape ||
-      !out.is_contiguous(torch::MemoryFormat::ChannelsLast))
-    out = torch::empty(shape, torch::TensorOptions().dtype(dtype).memory_format(torch::MemoryFormat::ChannelsLast));
-  if (!fill) return;
-  for (int64_t i = 0; i < count; ++i) {
-    const int64_t row = rows ? rows[first + i] : first + i;
-    if (row < 0 || row >= n)
-      throw Error("reward net input: row " + std::to_string(row) + " outside 0.." + std::to_string(n - 1));
-  }
-  const auto source = images.contiguous();
-  const uint8_t* in = source.data_ptr<uint8_t>();
-  float* f32 = dtype == torch::kFloat32 ? out.data_ptr<float>() : nullptr;
-  auto* bf16 = dtype == torch::kBFloat16 ? reinterpret_cast<uint16_t*>(out.data_ptr<at::BFloat16>()) : nullptr;
-  at::parallel_for(0, count * frames_per_row, 1, [&](int64_t lo, int64_t hi) {
-    for (int64_t k = lo; k < hi; ++k) {
-      const int64_t i = k / frames_per_row, frame = k % frames_per_row;
-      const int64_t row = rows ? rows[first + i] : first + i;
-      const uint8_t* image = in + (row * frames_per_row + frame) * 3 * plane;
-      const int64_t at = k * 3 * plane;
-      planes_to_pixels(image, image + plane, image + 2 * plane, plane, f32 ? f32 + at : nullptr,
-                       bf16 ? bf16 + at : nullptr);
-    }
-  });
-}
-
-torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows) {
-  torch::Tensor out;
-  image_input(images, rows.data(), 0, static_cast<int64_t>(rows.size()), out);
-  return out;
-}
-
-void set_compute_threads(int threads, int blas_threads) {
-  const int cores = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  if (threads <= 0) threads = cores;
-  if (blas_threads == 0) blas_threads = cores;
-  if (blas_threads < 0) blas_threads = 1;
-  torch::set_num_threads(threads);
-  // One item per thread: each OpenMP thread, the caller among them, sets its own mode.
-  at::parallel_for(0, threads, 1, [](int64_t, int64_t) { flush_subnormals_to_zero(); });
-  using SetThreads = void (*)(int);
-  if (auto fn = reinterpret_cast<SetThreads>(dlsym(RTLD_DEFAULT, "openblas_set_num_threads")))
-    fn(blas_threads);
-}
-
-
-namespace {
-// Persistent helper threads for run_per_core: a fresh std::thread per call cost ~20 ms (its
-// oneDNN scratchpad and OpenMP state are per thread, allocated and faulted in anew).
-class CoreWorkers {
- public:
-  static CoreWorkers& instance() {
-    static CoreWorkers* workers = new CoreWorkers;  // never destroyed: threads outlive main
-    return *workers;
-  }
-  // Runs job(w) for w = 1..helpers on the helper threads; returns when all are done.
-  void start(int64_t helpers, const std::function<void(int64_t)>* job) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    while (static_cast<int64_t>(threads_.size()) < helpers) {
-      const int64_t w = static_cast<int64_t>(threads_.size()) + 1;
-      threads_.emplace_back([this, w] { loop(w); });
-    }
-    job_ = job;
-    helpers_ = helpers;
-    pending_ = helpers;
-    ++generation_;
-    wake_.notify_all();
-  }
-  void wait() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    done_.wait(lock, [&] { return pending_ == 0; });
-    job_ = nullptr;
-  }
-
- private:
-  void loop(int64_t w) {
-    torch::get_num_threads();  // libtorch's lazy per-thread init first, or it overrides ours
-    set_omp_threads(1);
-    uint64_t seen = 0;
-    std::unique_lock<std::mutex> lock(mutex_);
-    for (;;) {
-      wake_.wait(lock, [&] { return generation_ != seen; });
-      seen = generation_;
-      if (w > helpers_) continue;
-      const auto* job = job_;
-      lock.unlock();
-      (*job)(w);
-      lock.lock();
-      if (--pending_ == 0) done_.notify_all();
-    }
-  }
-  std::mutex mutex_;
-  std::condition_variable wake_, done_;
-  std::vector<std::thread> threads_;
-  const std::function<void(int64_t)>* job_ = nullptr;
-  int64_t helpers_ = 0, pending_ = 0;
-  uint64_t generation_ = 0;
-};
-thread_local bool in_run_per_core = false;
-}  // namespace
-
-void run_per_core(int64_t tasks, const std::function<void(int64_t)>& task) {
-  const int64_t workers =
-      in_run_per_core ? 1 : std::min<int64_t>(tasks, torch::get_num_threads());
-  if (workers <= 1) {
-    for (int64_t t = 0; t < tasks; ++t) task(t);
-    return;
-  }
-  static std::mutex one_caller;  // the helpers serve one call at a time
-  std::lock_guard<std::mutex> caller(one_caller);
-  std::vector<std::exception_ptr> errors(workers);
-  // The caller's thread-local state (grad mode, inference mode, ...) travels to the helpers.
-  const at::ThreadLocalState state;
-  const std::function<void(int64_t)> work = [&](int64_t w) {
-    const bool helper = w > 0;
-    std::unique_ptr<at::ThreadLocalStateGuard> guard;
-    if (helper) guard = std::make_unique<at::ThreadLocalStateGuard>(state);
-    in_run_per_core = true;
-    try {
-      for (int64_t t = w; t < tasks; t += workers) task(t);
-    } catch (...) {
-      errors[w] = std::current_exception();
-    }
-    in_run_per_core = false;
-  };
-  auto& helpers = CoreWorkers::instance();
-  helpers.start(workers - 1, &work);
-  const int before = torch::get_num_threads();
-  set_omp_threads(1);
-  work(0);
-  set_omp_threads(before);
-  helpers.wait();
-  for (auto& e : errors)
-    if (e) std::rethrow_exception(e);
 }
 
 }  // namespace erlvlm::reward

@@ -52,7 +52,8 @@ torch::Tensor RewardTrainer::segment_returns(int64_t member, const torch::Tensor
   const bool bf16 = settings_.bf16 && frames.scalar_type() == torch::kUInt8;
   if (frames.scalar_type() == torch::kUInt8) {
     // Gathered, scaled, channels-last in one pass (bf16 directly: autocast would cast it again).
-    image_input(frames, idx.data(), 0, b, input, true, bf16 ? torch::kBFloat16 : torch::kFloat32);
+    image_input(frames, idx.data(), 0, b, input, true, bf16 ? torch::kBFloat16 : torch::kFloat32,
+                ensemble_.input_size());
   } else {
     input = frames.index_select(0, torch::tensor(idx, torch::kInt64)).flatten(0, 1);
   }
@@ -90,7 +91,7 @@ double RewardTrainer::step(const RatedSegments& data,
       const std::vector<int64_t> halves[2] = {std::vector<int64_t>(idx.begin(), idx.begin() + mid),
                                               std::vector<int64_t>(idx.begin() + mid, idx.end())};
       half_returns.resize(2);
-      run_per_core(2, [&](int64_t k) { half_returns[k] = segment_returns(m, data.frames, halves[k]); });
+      compute::run_per_core(2, [&](int64_t k) { half_returns[k] = segment_returns(m, data.frames, halves[k]); });
       for (auto& r : half_returns) half_leaves.push_back(r.detach().requires_grad_());
       returns = torch::cat(half_leaves);
     } else {
@@ -103,7 +104,7 @@ double RewardTrainer::step(const RatedSegments& data,
     // Backward member by member: the gradient of the summed loss, at a third of the memory.
     if (split) {
       auto grads = torch::autograd::grad({loss}, half_leaves);
-      run_per_core(2, [&](int64_t k) { half_returns[k].backward(grads[k]); });
+      compute::run_per_core(2, [&](int64_t k) { half_returns[k].backward(grads[k]); });
     } else {
       loss.backward();
     }

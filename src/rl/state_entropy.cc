@@ -15,7 +15,7 @@ torch::Tensor knn_distance(const torch::Tensor& queries, const torch::Tensor& re
   // Buffers reused from call to call: `buffer` holds [B, the k+1 smallest so far | a chunk's
   // distances], contiguous at each chunk's width (topk reads it whole, as it read torch::cat's).
   // Tensors sized by the stored states, which grow every step, had left libtorch's block
-  // cache (reward/cpu_memory.h) full of freed blocks that no later, larger call fits: ~4 GB
+  // cache (compute/cpu_memory.h) full of freed blocks that no later, larger call fits: ~4 GB
   // of the PEBBLE phase's resident memory.
   thread_local torch::Tensor buffer, squares;  // squares: a chunk's elements squared
   if (!buffer.defined() || buffer.numel() < b * (k + 1 + chunk)) buffer = torch::empty({b * (k + 1 + chunk)});

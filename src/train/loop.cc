@@ -11,6 +11,7 @@
 #include <random>
 #include <sstream>
 
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/progress.h"
 #include "erlvlm/core/system.h"
@@ -180,7 +181,7 @@ Loop::Loop(const Config& config, const TrainOptions& options, RunDir run)
   }
   // Every phase computes on OpenMP's threads: the CNN's convolutions on oneDNN, SAC's and the
   // k-NN's matrix products on oneDNN's sgemm (rl/dense.h); OpenBLAS keeps one thread.
-  reward::set_compute_threads(reward::compute_threads_from(config_), -1);
+  compute::set_compute_threads(reward::compute_threads_from(config_), -1);
 
   env_ = env::make_env(config_);
   eval_env_ = env::make_env(config_);

@@ -1,5 +1,5 @@
 #include "conv_infer_kernel.h"
-#include "float_isa.h"
+#include "kernel_level.h"
 
 #include <gtest/gtest.h>
 #include <random>
@@ -124,20 +124,20 @@ void expect_every_shape_matches_torch() {
 }
 
 TEST(ConvBf16, MatchesTorchOnTheNetsShapesAndOthers) {
-  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  if (level() < level_for(true)) GTEST_SKIP() << "no AVX512-BF16 at this CPU level";
   expect_every_shape_matches_torch<uint16_t>();
 }
 
 TEST(ConvF32, MatchesTorchOnTheNetsShapesAndOthers) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  if (level() < level_for(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 at this CPU level";
   expect_every_shape_matches_torch<float>();
 }
 
 // The AVX2 loops (CPUs without AVX-512) on every CPU that has AVX2: passes of 6 pixels that run
 // on across rows, one block of 16 filters at a time, the images above ending in every tail.
 TEST(ConvF32, Avx2LoopsMatchTorchOnTheNetsShapesAndOthers) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
-  Avx2FloatLoopsScope avx2;
+  if (level() < level_for(false)) GTEST_SKIP() << "no AVX2 at this CPU level";
+  LevelCap avx2(CpuLevel::Avx2);
   expect_every_shape_matches_torch<float>();
 }
 
@@ -196,18 +196,18 @@ void expect_boxes_are_runs_outputs() {
 }
 
 TEST(ConvF32, BoxesAreRunsOutputsBitForBit) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  if (level() < level_for(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 at this CPU level";
   expect_boxes_are_runs_outputs<float>();
 }
 
 TEST(ConvF32, Avx2LoopsBoxesAreRunsOutputsBitForBit) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
-  Avx2FloatLoopsScope avx2;
+  if (level() < level_for(false)) GTEST_SKIP() << "no AVX2 at this CPU level";
+  LevelCap avx2(CpuLevel::Avx2);
   expect_boxes_are_runs_outputs<float>();
 }
 
 TEST(ConvBf16, BoxesAreRunsOutputsBitForBit) {
-  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  if (level() < level_for(true)) GTEST_SKIP() << "no AVX512-BF16 at this CPU level";
   expect_boxes_are_runs_outputs<uint16_t>();
 }
 
@@ -328,20 +328,20 @@ void expect_reference_changes_no_reward(int64_t size) {
 }
 
 TEST(ImageNetsF32, AReferenceImageChangesNoRewardByABit) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 on this CPU";
+  if (level() < level_for(false)) GTEST_SKIP() << "neither AVX-512 nor AVX2 at this CPU level";
   expect_reference_changes_no_reward<float>(96);
   expect_reference_changes_no_reward<float>(224);
 }
 
 TEST(ImageNetsF32, Avx2LoopsWithAReferenceImageChangeNoRewardByABit) {
-  if (!inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
-  Avx2FloatLoopsScope avx2;
+  if (level() < level_for(false)) GTEST_SKIP() << "no AVX2 at this CPU level";
+  LevelCap avx2(CpuLevel::Avx2);
   expect_reference_changes_no_reward<float>(96);
   expect_reference_changes_no_reward<float>(224);
 }
 
 TEST(ImageNetsBf16, AReferenceImageChangesNoRewardByABit) {
-  if (!inference_kernels_available(true)) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
+  if (level() < level_for(true)) GTEST_SKIP() << "no AVX512-BF16 at this CPU level";
   expect_reference_changes_no_reward<uint16_t>(96);
   expect_reference_changes_no_reward<uint16_t>(224);
 }

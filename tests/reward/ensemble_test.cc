@@ -7,7 +7,7 @@
 
 #include "conv_infer_kernel.h"
 #include "erlvlm/core/system.h"
-#include "float_isa.h"
+#include "kernel_level.h"
 #include "test_util.h"
 
 namespace erlvlm::reward {
@@ -74,6 +74,36 @@ TEST(ImageInput, Bf16IsTheFloatInputRoundedToNearestEven) {
   EXPECT_TRUE(torch::equal(bf16, f32.to(torch::kBFloat16)));  // torch's own conversion
 }
 
+// Down to a smaller size by area: a uniform frame stays uniform, every output is a weighted mean
+// of the input pixels it overlaps (their weights summing to 1), and each input pixel, the last
+// row's and column's included, moves some output.
+TEST(ImageInput, ResizesByAreaAndEveryPixelCounts) {
+  auto grey = torch::full({1, 3, 64, 64}, 51, torch::kUInt8);
+  auto out = image_input(grey, std::vector<int64_t>{0}, 47);
+  ASSERT_EQ(out.sizes(), (std::vector<int64_t>{1, 3, 47, 47}));
+  EXPECT_TRUE(out.is_contiguous(torch::MemoryFormat::ChannelsLast));
+  EXPECT_LT((out - 0.2).abs().max().item<double>(), 1e-6);
+  // Torch's area interpolation (adaptive average pooling) agrees where its windows are the
+  // exact overlaps: 64 -> 32 halves every axis.
+  auto frames = random_images(2, 64, 13);
+  auto halved = image_input(frames, std::vector<int64_t>{0, 1}, 32);
+  auto expected = torch::avg_pool2d(frames.to(torch::kFloat32) / 255.0, 2);
+  EXPECT_LT((halved - expected).abs().max().item<double>(), 1e-6);
+  for (int64_t size : {47, 50, 63}) {
+    auto ref = image_input(frames, std::vector<int64_t>{0}, size);
+    for (const auto& [y, x] : std::vector<std::pair<int64_t, int64_t>>{{0, 0}, {63, 63}, {63, 17}, {31, 63}, {40, 40}}) {
+      auto moved = frames.slice(0, 0, 1).clone();
+      moved[0][1][y][x] = static_cast<uint8_t>(255 - moved[0][1][y][x].item<uint8_t>());
+      EXPECT_FALSE(torch::equal(image_input(moved, std::vector<int64_t>{0}, size), ref)) << size << ": " << y << "," << x;
+    }
+  }
+  torch::Tensor bf16, f32;
+  image_input(frames, nullptr, 0, 2, f32, true, torch::kFloat32, 47);
+  image_input(frames, nullptr, 0, 2, bf16, true, torch::kBFloat16, 47);
+  EXPECT_TRUE(torch::equal(bf16, f32.to(torch::kBFloat16)));
+  expect_error([&] { image_input(frames, std::vector<int64_t>{0}, 65); }, {"cannot be resized down to 65"});
+}
+
 // A model whose rewards spread over (-1, 1) like a trained one (a fresh head outputs ~0).
 RewardEnsemble spread_ensemble(int64_t size) {
   NetSpec spec;
@@ -83,6 +113,60 @@ RewardEnsemble spread_ensemble(int64_t size) {
   for (auto& p : ens.parameters())
     if (p.dim() == 2) p.mul_(300.0);  // the heads
   return ens;
+}
+
+// The sizes whose every pixel the conv stack reads, and the size each other one is resized to:
+// the covered size below it, which builds the same net (the same head), so a model saved at
+// an uncovered size keeps its shapes.
+TEST(RewardEnsemble, EveryImageSizeMapsToTheCoveredSizeBelowWithTheSameNet) {
+  const std::vector<std::pair<int64_t, int64_t>> sizes{{47, 47}, {64, 47}, {70, 47}, {71, 71}, {84, 71},
+                                                        {95, 95}, {96, 95}, {215, 215}, {224, 215}, {239, 239}};
+  for (const auto& [size, covered] : sizes) {
+    EXPECT_EQ(covered_image_size(size), covered) << size;
+    EXPECT_EQ(ImageRewardNet(size)->head->weight.sizes(), ImageRewardNet(covered)->head->weight.sizes()) << size;
+    // At a covered size the last input row and column reach the net's output; below the next
+    // covered size the raw net (no resize) reads neither.
+    torch::manual_seed(1);
+    ImageRewardNet net(covered + 23);
+    for (int64_t side : {covered, covered + 23}) {
+      auto x = torch::rand({1, 3, side, side}).requires_grad_();
+      net->forward(x).sum().backward();
+      const auto reached = x.grad().abs().sum(0).sum(0);  // [side, side]
+      EXPECT_EQ(reached[side - 1].sum().item<double>() > 0, side == covered) << side;
+      EXPECT_EQ(reached.select(1, side - 1).sum().item<double>() > 0, side == covered) << side;
+    }
+  }
+  expect_error([] { covered_image_size(46); }, {"image_size 46 is too small", "at least 47"});
+}
+
+// At sizes the strides do not cover (64 and 84 px: the quick presets' and a common one; 224,
+// the paper's) a change of the last row or the last column alone moves every member's reward,
+// in inference (in each precision this CPU runs) and in a fit's forward.
+TEST(RewardEnsemble, TheLastRowAndColumnOfAnyImageSizeMoveTheReward) {
+  for (int64_t size : {64, 84, 224}) {
+    SCOPED_TRACE(std::to_string(size) + " px");
+    auto ens = spread_ensemble(size);
+    EXPECT_EQ(ens.input_size(), covered_image_size(size));
+    auto base = random_images(1, size, 12);
+    auto last_row = base.clone(), last_column = base.clone();
+    last_row.select(2, size - 1).fill_(255);
+    last_column.select(3, size - 1).fill_(255);
+    const auto frames = torch::cat({base, last_row, last_column});
+    std::vector<bool> precisions{false};
+    if (cpu_has_native_bf16()) precisions.push_back(true);
+    for (bool bf16 : precisions) {
+      ens.set_inference_bf16(bf16);
+      const auto r = ens.all_member_rewards(frames);  // [members, 3]
+      for (int64_t m = 0; m < ens.size(); ++m) {
+        EXPECT_NE(r[m][1].item<float>(), r[m][0].item<float>()) << "member " << m << " last row, bf16 " << bf16;
+        EXPECT_NE(r[m][2].item<float>(), r[m][0].item<float>()) << "member " << m << " last column, bf16 " << bf16;
+      }
+    }
+    ens.set_inference_bf16(false);
+    const auto fit = ens.member_rewards(0, frames).detach();
+    EXPECT_NE(fit[1].item<float>(), fit[0].item<float>());
+    EXPECT_NE(fit[2].item<float>(), fit[0].item<float>());
+  }
 }
 
 // An optimiser-like in-place change of the float weights: the heads' biases, conv1's filters
@@ -111,7 +195,7 @@ void expect_float_inference_is_the_nets_forward() {
   auto expected = forward();
   ASSERT_GT(expected.max().item<double>() - expected.min().item<double>(), 0.3);  // a real spread
   for (int threads : {1, 2}) {
-    set_compute_threads(threads);
+    compute::set_compute_threads(threads);
     EXPECT_LT((ens.all_member_rewards(images, 16) - expected).abs().max().item<double>(), 2e-5) << threads;
     auto batch1 = ens.all_member_rewards(images.slice(0, 0, 1), 1);
     EXPECT_LT((batch1 - expected.slice(1, 0, 1)).abs().max().item<double>(), 2e-5) << threads;
@@ -131,7 +215,7 @@ TEST(RewardEnsemble, FloatInferenceIsTheNetsForwardAndFollowsTheWeights) { expec
 // in batches over one core or two, as the weights change, in either precision, and once
 // forgotten; frames that differ from it in a patch or not at all, and wholly other ones.
 TEST(RewardEnsemble, AReferenceFrameChangesNoReward) {
-  if (!kernels::inference_kernels_available(false)) GTEST_SKIP() << "no hand-written inference on this CPU";
+  if (kernels::level() < kernels::level_for(false)) GTEST_SKIP() << "no hand-written inference at this CPU level";
   auto ens = spread_ensemble(96);
   auto others = random_images(8, 96, 7);
   auto reference = others[0].clone();
@@ -144,7 +228,7 @@ TEST(RewardEnsemble, AReferenceFrameChangesNoReward) {
   RewardEnsemble plain = spread_ensemble(96);
   auto expect_same = [&](const std::string& what) {
     for (int threads : {1, 2}) {
-      set_compute_threads(threads);
+      compute::set_compute_threads(threads);
       auto want = plain.all_member_rewards(frames, 16), got = ens.all_member_rewards(frames, 16);
       EXPECT_TRUE(torch::equal(got, want)) << what << ", " << threads << " threads: "
                                            << (got - want).abs().max().item<double>();
@@ -172,8 +256,8 @@ TEST(RewardEnsemble, AReferenceFrameChangesNoReward) {
 
 // The AVX2 loops and head on any CPU with AVX2.
 TEST(RewardEnsemble, FloatInferenceWithTheAvx2LoopsIsTheNetsForward) {
-  if (!kernels::inference_kernels_available(false)) GTEST_SKIP() << "no AVX2 on this CPU";
-  kernels::Avx2FloatLoopsScope avx2;
+  if (kernels::level() < kernels::level_for(false)) GTEST_SKIP() << "no AVX2 at this CPU level";
+  kernels::LevelCap avx2(CpuLevel::Avx2);
   expect_float_inference_is_the_nets_forward();
 }
 
@@ -185,7 +269,7 @@ TEST(RewardEnsemble, Bf16InferenceStaysCloseToFloatAndFollowsTheWeights) {
   auto ramp = torch::arange(0, 64, torch::kInt64).mul(4).view({64, 1, 1, 1}).expand({64, 3, 96, 96});
   images = torch::cat({images, ramp.to(torch::kUInt8)});
   for (int threads : {1, 2}) {
-    set_compute_threads(threads);
+    compute::set_compute_threads(threads);
     ens.set_inference_bf16(false);
     auto f32 = ens.all_member_rewards(images);
     ASSERT_GT(f32.max().item<double>() - f32.min().item<double>(), 0.5);  // a real spread

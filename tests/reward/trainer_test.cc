@@ -43,7 +43,7 @@ TEST_P(RewardFitPrecision, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
   if (GetParam() && !cpu_has_native_bf16()) GTEST_SKIP() << "no AVX512-BF16 on this CPU";
   ExampleDatasetOptions train_opts;
   train_opts.count = 500;
-  train_opts.image_size = 64;
+  train_opts.image_size = 71;  // a size the CNN reads whole (covered_image_size)
   train_opts.noise = 0.15;
   // Per precision: ctest runs the two instances at once.
   const std::string tag = GetParam() ? "_bf16" : "_fp32";
@@ -60,14 +60,14 @@ TEST_P(RewardFitPrecision, LearnedRewardRanksHeldOutImagesByTheirTrueValue) {
   auto data = load_rating_dataset(train_dir);
   auto counts = data.class_counts();
   EXPECT_GT(counts[0], 2 * counts[2]);  // imbalanced
-  RatedSegments segments{load_frames(data, 64), data.labels(), 3};
+  RatedSegments segments{load_frames(data, 71), data.labels(), 3};
   auto held_data = load_rating_dataset(held_dir);
-  auto held_frames = load_frames(held_data, 64).select(1, 0);
+  auto held_frames = load_frames(held_data, 71).select(1, 0);
   std::vector<double> truth;
   for (auto& h : held) truth.push_back(h.value);
 
   NetSpec spec;
-  spec.image_size = 64;
+  spec.image_size = 71;
   FitSettings settings;  // ERL-VLM defaults: MAE, stratified, class weights
   settings.batch_size = 64;
   settings.max_passes = 20;

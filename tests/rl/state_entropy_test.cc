@@ -2,7 +2,7 @@
 
 #include <gtest/gtest.h>
 
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
 
 namespace erlvlm::rl {
 namespace {
@@ -39,14 +39,14 @@ TEST(StateEntropy, RunningStdMatchesTheWholeSample) {
 // Tensors sized by the states had made it ~200 here, and filled the cache with ~4 GB of
 // outgrown blocks in a paper-preset run.
 TEST(StateEntropy, KnnDistanceReusesItsMemoryAsTheStatesGrow) {
-  reward::cache_large_cpu_blocks();  // process-wide from here on, as in the app
+  compute::cache_large_cpu_blocks();  // process-wide from here on, as in the app
   torch::manual_seed(4);
   // From 7,000 states of 39 floats the states' squares too are a large block (over 1 MiB).
   auto states = torch::randn({7200, 39}), queries = torch::randn({512, 39});
   knn_distance(queries, states.narrow(0, 0, 7000), 5);
-  const auto before = reward::cpu_block_cache_stats();
+  const auto before = compute::cpu_block_cache_stats();
   for (int64_t n = 7001; n <= 7200; ++n) knn_distance(queries, states.narrow(0, 0, n), 5);
-  EXPECT_LE(reward::cpu_block_cache_stats().fresh - before.fresh, 1u);
+  EXPECT_LE(compute::cpu_block_cache_stats().fresh - before.fresh, 1u);
 }
 
 }  // namespace

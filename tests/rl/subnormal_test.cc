@@ -4,7 +4,7 @@
 
 #include <vector>
 
-#include "erlvlm/reward/ensemble.h"
+#include "erlvlm/compute/threads.h"
 #include "vector_kernels.h"
 
 using erlvlm::rl::kernels::AdamScalars;
@@ -13,7 +13,7 @@ using erlvlm::rl::kernels::AdamScalars;
 // a step. Without the flush it stops at 4 x 1.4e-45, a subnormal, after ~900 steps, and every
 // later step pays the CPU's assist for it.
 TEST(Subnormals, AdamMomentOfAZeroGradientReachesZeroOnEveryComputeThread) {
-  erlvlm::reward::set_compute_threads(2);
+  erlvlm::compute::set_compute_threads(2);
   std::vector<float> moments(2, -1.0f);
   at::parallel_for(0, 2, 1, [&](int64_t lo, int64_t hi) {
     for (int64_t t = lo; t < hi; ++t) {

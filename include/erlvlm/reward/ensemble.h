@@ -11,6 +11,7 @@
 #include <string>
 #include <vector>
 
+#include "erlvlm/compute/threads.h"
 #include "erlvlm/reward/config.h"
 
 namespace erlvlm::reward {
@@ -37,11 +38,21 @@ TORCH_MODULE(MlpRewardNet);
 // Smallest square image the conv stack accepts (each layer's output must be >= 1 pixel).
 constexpr int64_t kMinImageSize = 47;
 
+// The conv stack reads every input pixel only at sizes 47 + 24k (47, 71, 95, ..., 215, 239): at
+// any other its strides leave the last rows and columns unread (at 64 px rows and columns
+// 47-63, at 224 px 215-223). The largest such size <= image_size, which builds the same net
+// (the same layers and head) as image_size; RewardEnsemble resizes its frames to it by area, so
+// every pixel a user gives reaches the reward. Throws below kMinImageSize.
+int64_t covered_image_size(int64_t image_size);
+
 class RewardEnsemble {
  public:
   explicit RewardEnsemble(const NetSpec& spec, uint64_t seed = 1);
 
   const NetSpec& spec() const { return spec_; }
+  // The image CNN's input side: covered_image_size(spec().image_size). Frames of image_size
+  // are resized to it (image_input); 0 for the MLP.
+  int64_t input_size() const { return input_size_; }
   int64_t size() const { return static_cast<int64_t>(members_.size()); }
   std::vector<torch::Tensor> parameters() const;
 
@@ -80,6 +91,7 @@ class RewardEnsemble {
 
  private:
   NetSpec spec_;
+  int64_t input_size_ = 0;
   std::vector<torch::nn::AnyModule> members_;
   std::vector<std::shared_ptr<torch::nn::Module>> modules_;
   torch::Tensor input_buffer_;  // reused input of all_member_rewards (float or bf16)
@@ -105,28 +117,15 @@ class RewardEnsemble {
 
 // The image CNN's input: the frames of rows [first, first + count) of `images` (uint8
 // [N, ..., 3, S, S]; the dims between N and the channels are frames of one row, e.g. a
-// segment's H) written into `out` (float [count * frames, 3, S, S], channels-last, resized
-// here) scaled to [0, 1]. `rows`, when given, picks the rows instead (rows[first..]); with
-// fill = false `out` is only sized. dtype kBFloat16 writes bfloat16 (round to nearest even).
-// One pass: an index_select, a channels-last transpose and a float conversion took ~5x longer
-// (they each stream the whole batch through memory) - 20-40 ms of a member's 600 ms at batch 512.
+// segment's H) written into `out` (float [count * frames, 3, size, size], channels-last,
+// resized here) scaled to [0, 1]. size 0 keeps S; a size < S (square frames) resizes by area,
+// every input pixel counting with its overlap (RewardEnsemble gives input_size()). `rows`,
+// when given, picks the rows instead (rows[first..]); with fill = false `out` is only sized.
+// dtype kBFloat16 writes bfloat16 (round to nearest even). One pass per frame: an
+// index_select, a channels-last transpose and a float conversion each streamed the whole batch
+// through memory (bench_reward's BM_ImageInput).
 void image_input(const torch::Tensor& images, const int64_t* rows, int64_t first, int64_t count,
-                 torch::Tensor& out, bool fill = true, torch::ScalarType dtype = torch::kFloat32);
-torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows);
-
-// Sets libtorch's intra-op (OpenMP) threads and OpenBLAS's own pool; 0 = all cores.
-// Convolutions and the policies' sgemm (oneDNN, rl/dense.h) run on the OpenMP threads; torch's
-// own float matrix products (an MLP reward net's) on OpenBLAS's. Giving both pools every core
-// oversubscribes them (each spins while the other works): blas_threads < 0 means 1 (the default).
-// Every OpenMP thread also treats subnormals as zero (flush_subnormals_to_zero, core/system.h).
-void set_compute_threads(int threads, int blas_threads = -1);
-
-// Runs task(0..tasks-1) with one core per task: with W = min(tasks, compute threads) > 1,
-// W threads (the caller and W-1 std::threads) each run tasks with a single OpenMP thread.
-// On a quiet machine this is as fast as 2 OpenMP threads per op; when the other core is busy
-// (a concurrent build) OpenMP's per-op barriers stall (fit step 13 s instead of 1.5 s measured
-// here) while independent halves only lose the busy core's share (3.3 s).
-// With 1 compute thread the tasks run in order on the caller, its threads untouched.
-void run_per_core(int64_t tasks, const std::function<void(int64_t)>& task);
+                 torch::Tensor& out, bool fill = true, torch::ScalarType dtype = torch::kFloat32, int64_t size = 0);
+torch::Tensor image_input(const torch::Tensor& images, const std::vector<int64_t>& rows, int64_t size = 0);
 
 }  // namespace erlvlm::reward

@@ -1,4 +1,4 @@
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
 
 #include <c10/core/Allocator.h>
 #include <c10/core/CPUAllocator.h>
@@ -9,7 +9,7 @@
 #include <new>
 #include <unordered_map>
 
-namespace erlvlm::reward {
+namespace erlvlm::compute {
 namespace {
 
 constexpr std::size_t kMinCachedBlock = std::size_t{1} << 20;  // smaller ones: glibc does well
@@ -112,4 +112,4 @@ CpuBlockCacheStats cpu_block_cache_stats() {
   return cache ? cache->stats() : CpuBlockCacheStats{};
 }
 
-}  // namespace erlvlm::reward
+}  // namespace erlvlm::compute

@@ -3,7 +3,7 @@
 
 #include <cstddef>
 
-namespace erlvlm::reward {
+namespace erlvlm::compute {
 
 // Makes libtorch keep its freed CPU blocks of 1 MiB and more and reuse them for later tensors
 // of about the same size (best fit, at most 1/8 larger), up to `max_cached_bytes` held back.
@@ -22,4 +22,4 @@ struct CpuBlockCacheStats {
 };
 CpuBlockCacheStats cpu_block_cache_stats();
 
-}  // namespace erlvlm::reward
+}  // namespace erlvlm::compute

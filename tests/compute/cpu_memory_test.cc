@@ -1,9 +1,9 @@
-#include "erlvlm/reward/cpu_memory.h"
+#include "erlvlm/compute/cpu_memory.h"
 
 #include <gtest/gtest.h>
 #include <torch/torch.h>
 
-namespace erlvlm::reward {
+namespace erlvlm::compute {
 namespace {
 
 TEST(CpuBlockCache, AFreedLargeBlockServesTheNextTensorOfItsSize) {
@@ -40,4 +40,4 @@ TEST(CpuBlockCache, SmallTensorsBypassIt) {
 }
 
 }  // namespace
-}  // namespace erlvlm::reward
+}  // namespace erlvlm::compute

@@ -1,0 +1,1 @@
+erlvlm_add_test_suite(test_compute SOURCES threads_test.cc cpu_memory_test.cc LIBS erlvlm_compute)

@@ -1,0 +1,31 @@
+# The modules' dependency rule as a test: a module's sources and public headers include only
+# headers of the modules it may use (core <- compute, env, teacher <- reward, rl <- train).
+# Run: cmake -DSOURCE_DIR=<repo> -P check_layering.cmake
+cmake_policy(SET CMP0057 NEW)
+set(allowed_core core)
+set(allowed_compute core compute)
+set(allowed_env core env)
+set(allowed_teacher core teacher)
+set(allowed_reward core compute reward)
+set(allowed_rl core compute rl)
+set(allowed_train core compute env teacher reward rl train)
+
+set(problems "")
+foreach(module core compute env teacher reward rl train)
+  file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc"
+                          "${SOURCE_DIR}/include/erlvlm/${module}/*.h")
+  foreach(f ${files})
+    file(STRINGS "${f}" includes REGEX "^#include \"erlvlm/[a-z_]+/")
+    foreach(line ${includes})
+      string(REGEX REPLACE "^#include \"erlvlm/([a-z_]+)/.*" "\\1" used "${line}")
+      if(NOT used IN_LIST allowed_${module})
+        file(RELATIVE_PATH rel "${SOURCE_DIR}" "${f}")
+        string(APPEND problems "  ${rel}: ${module} may not include erlvlm/${used}/ (${line})\n")
+      endif()
+    endforeach()
+  endforeach()
+endforeach()
+if(problems)
+  message(FATAL_ERROR "module layering broken:\n${problems}")
+endif()
+message(STATUS "module layering holds")
