@@ -52,3 +52,8 @@ if(ERLVLM_BUILD_BENCH)
   add_subdirectory(bench)
 endif()
 
+# `import erlvlm` (pybind11, for /usr/bin/python3): python/ and its pytest suite, tests/python.
+option(ERLVLM_BUILD_PYTHON "Build the Python module erlvlm (pybind11-dev, python3-dev)" ON)
+if(ERLVLM_BUILD_PYTHON)
+  add_subdirectory(python)
+endif()

@@ -16,6 +16,8 @@ PACKAGES=(
   libzstd-dev                                 # compressed frames in the replay store
   libgtest-dev libgmock-dev libbenchmark-dev  # tests and benchmarks
   gnuplot-nox                                 # report plots
+  pybind11-dev python3-dev python3-numpy      # the Python module (import erlvlm), for /usr/bin/python3
+  python3-pytest                              # its tests
 )
 
 missing=()
@@ -41,3 +43,15 @@ cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
 # Torch translation units need ~1.5 GB each; 2 jobs fit the smallest machines we support.
 cmake --build build -j "${ERLVLM_BUILD_JOBS:-$(nproc)}"
 echo "setup: built build/erlvlm"
+
+# `import erlvlm` for Debian's python3: a .pth file in its site folder for local packages
+# (/usr/local/lib/python3.X/dist-packages) names build/python, where the module is built.
+# Remove that file to undo; docs/PYTHON.md.
+if [ -d build/python/erlvlm ]; then
+  site=$(/usr/bin/python3 -c "import sysconfig; print(sysconfig.get_path('purelib'))")
+  SUDO=""
+  [ "$(id -u)" -ne 0 ] && SUDO="sudo"
+  $SUDO mkdir -p "$site"
+  echo "$(pwd)/build/python" | $SUDO tee "$site/erlvlm.pth" >/dev/null
+  /usr/bin/python3 -c "import erlvlm" && echo "setup: import erlvlm works ($site/erlvlm.pth)"
+fi
