@@ -118,40 +118,31 @@ IqlStats IqlAgent::update_on(const TransitionBatch& b) {
   return stats;
 }
 
+template <typename F>
+void IqlAgent::for_each_part(F&& f) {
+  f("actor", *actor_);
+  f("critic", *critic_);
+  f("critic_target", *critic_target_);
+  f("value", *value_);
+  f("actor_opt", *actor_opt_);
+  f("critic_opt", *critic_opt_);
+  f("value_opt", *value_opt_);
+}
+
 void IqlAgent::save(torch::serialize::OutputArchive& a) const {
-  torch::serialize::OutputArchive actor, critic, target, value, ao, co, vo;
-  actor_->save(actor);
-  critic_->save(critic);
-  critic_target_->save(target);
-  value_->save(value);
-  actor_opt_->save(ao);
-  critic_opt_->save(co);
-  value_opt_->save(vo);
-  a.write("actor", actor);
-  a.write("critic", critic);
-  a.write("critic_target", target);
-  a.write("value", value);
-  a.write("actor_opt", ao);
-  a.write("critic_opt", co);
-  a.write("value_opt", vo);
+  const_cast<IqlAgent*>(this)->for_each_part([&](const char* key, const auto& part) {
+    torch::serialize::OutputArchive sub;
+    part.save(sub);
+    a.write(key, sub);
+  });
 }
 
 void IqlAgent::load(torch::serialize::InputArchive& a) {
-  torch::serialize::InputArchive actor, critic, target, value, ao, co, vo;
-  a.read("actor", actor);
-  a.read("critic", critic);
-  a.read("critic_target", target);
-  a.read("value", value);
-  a.read("actor_opt", ao);
-  a.read("critic_opt", co);
-  a.read("value_opt", vo);
-  actor_->load(actor);
-  critic_->load(critic);
-  critic_target_->load(target);
-  value_->load(value);
-  actor_opt_->load(ao);
-  critic_opt_->load(co);
-  value_opt_->load(vo);
+  for_each_part([&](const char* key, auto& part) {
+    torch::serialize::InputArchive sub;
+    a.read(key, sub);
+    part.load(sub);
+  });
 }
 
 }  // namespace erlvlm::rl

@@ -57,6 +57,9 @@ class IqlAgent {
   std::mt19937_64& rng() { return rng_; }
 
  private:
+  // The nets and optimisers by archive name, listed once for save and load.
+  template <typename F>
+  void for_each_part(F&& f);
   int64_t obs_dim_, action_dim_;
   IqlSettings settings_;
   Actor actor_{nullptr};
