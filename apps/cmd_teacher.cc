@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 
 #include "commands.h"
+#include "teacher_flags.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/progress.h"
 #include "erlvlm/env/rollout.h"
@@ -16,66 +17,6 @@
 #include "erlvlm/teacher/teacher.h"
 
 namespace erlvlm::cli {
-
-namespace {
-
-using teacher::teacher_config_schema;
-
-// Flags shared by the teacher commands; each becomes a config override.
-struct TeacherFlags {
-  std::vector<std::string> config_files, overrides;
-  std::string kind, description, base_url, model, cache_dir;
-  int num_ratings = 0, concurrency = 0;
-  bool no_cache = false;
-
-  void add_to(CLI::App* cmd) {
-    cmd->add_option("--teacher", kind, "synthetic | gemini | openai (config teacher.kind)");
-    cmd->add_option("--num-ratings", num_ratings, "rating levels n (config num_ratings)");
-    cmd->add_option("--base-url", base_url, "endpoint base URL (config teacher.base_url)");
-    cmd->add_option("--model", model, "model of both stages (config teacher.model)");
-    auto* dir = cmd->add_option("--cache-dir", cache_dir,
-                                "answer store folder (config teacher.cache_dir; default $XDG_CACHE_HOME/erlvlm/answers)");
-    cmd->add_flag("--no-cache", no_cache, "keep no answer store (every query is asked and paid for)")->excludes(dir);
-    cmd->add_option("--concurrency", concurrency, "concurrent requests (config teacher.concurrency)");
-    cmd->add_option("--config", config_files, "YAML config file (repeatable), applied in order")->allow_extra_args(false);
-    cmd->add_option("--set", overrides, "key=value config override (repeatable), after the files")->allow_extra_args(false);
-  }
-
-  Config resolve() const {
-    // String values are written as JSON strings so that YAML reads them back verbatim.
-    auto str = [](const std::string& k, const std::string& v) { return k + "=" + nlohmann::json(v).dump(); };
-    std::vector<std::string> o;
-    if (!kind.empty()) o.push_back(str("teacher.kind", kind));
-    if (!description.empty()) o.push_back(str("task_description", description));
-    if (!base_url.empty()) o.push_back(str("teacher.base_url", base_url));
-    if (!model.empty()) o.push_back(str("teacher.model", model));
-    if (!cache_dir.empty()) o.push_back(str("teacher.cache_dir", cache_dir));
-    if (num_ratings > 0) o.push_back("num_ratings=" + std::to_string(num_ratings));
-    if (concurrency > 0) o.push_back("teacher.concurrency=" + std::to_string(concurrency));
-    o.insert(o.end(), overrides.begin(), overrides.end());
-    Config config = Config::resolve(teacher_config_schema(), config_files, o);
-    // A paid answer is kept unless the user says otherwise: the user's store, shared by every
-    // command that asks a VLM (a run directory keeps its own).
-    if (no_cache) config.set("teacher.cache_dir", "\"\"", "--no-cache");
-    else if (!config.is_set("teacher.cache_dir") && config.get_string("teacher.kind") != "synthetic")
-      config.set("teacher.cache_dir", nlohmann::json(teacher::default_store_dir()).dump(), "default answer store");
-    return config;
-  }
-};
-
-// What the queries cost (requests and tokens, reasoning included in the output) and how many
-// failed, by kind; to stderr.
-void print_summary(const teacher::TeacherStats& s) {
-  if (s.requests > 0)
-    std::fprintf(stderr, "erlvlm: %lld requests, %lld input tokens, %lld output tokens (%lld reasoning)\n",
-                 static_cast<long long>(s.requests), static_cast<long long>(s.input_tokens),
-                 static_cast<long long>(s.output_tokens), static_cast<long long>(s.reasoning_tokens));
-  std::string parts;
-  for (const auto& [k, v] : s.failures) parts += (parts.empty() ? "" : ", ") + k + " " + std::to_string(v);
-  if (!parts.empty()) std::fprintf(stderr, "erlvlm: failed queries: %s\n", parts.c_str());
-}
-
-}  // namespace
 
 void register_teacher_commands(CLI::App& app) {
   {
@@ -111,7 +52,7 @@ void register_teacher_commands(CLI::App& app) {
       }
       progress.finish(std::to_string(answers.size() - failed) + " rated, " + std::to_string(failed) + " failed");
       std::cout.flush();
-      print_summary(t->stats());
+      print_teacher_summary(t->stats());
       if (failed) throw CLI::RuntimeError(1);
     });
   }
@@ -131,7 +72,11 @@ void register_teacher_commands(CLI::App& app) {
     cmd->add_option("--trials", std::get<5>(*opt), "repeated trials")->capture_default_str();
     cmd->add_flag("--use-cache", std::get<6>(*opt),
                   "answer from the store (off: each trial asks again; the answers are stored all the same)");
-    cmd->callback([flags, opt] {
+    auto calibrate = std::make_shared<double>(0);
+    cmd->add_option("--calibrate", *calibrate,
+                    "synthetic teacher: also print the teacher.noise at which the accuracy on this "
+                    "trajectory is this value (e.g. the paper's 0.65)");
+    cmd->callback([flags, opt, calibrate] {
       auto& [task, recording, out, episode, stride, trials, use_cache] = *opt;
       if (trials < 1) throw Error("--trials must be at least 1");
       if (recording.empty()) {
@@ -166,10 +111,13 @@ void register_teacher_commands(CLI::App& app) {
       auto num = [](double v) { return std::isnan(v) ? nlohmann::json(nullptr) : nlohmann::json(v); };
       nlohmann::json j = {{"steps", result.success.size()}, {"trials", trials},
                           {"mean_agreement", result.mean_agreement}, {"accuracy_mean", num(result.accuracy_mean)},
-                          {"accuracy_std", num(result.accuracy_std)}, {"failures", result.failures},
+                          {"accuracy_std", num(result.accuracy_std)},
+                          {"step_accuracy_mean", num(result.step_accuracy_mean)},
+                          {"step_accuracy_std", num(result.step_accuracy_std)}, {"failures", result.failures},
                           {"picture", out + "/consistency.png"}, {"report", out + "/consistency.json"}};
+      if (*calibrate > 0) j["calibrated_noise"] = teacher::calibrate_noise(traj, config, *calibrate, trials);
       std::cout << j.dump() << std::endl;
-      print_summary(t->stats());
+      print_teacher_summary(t->stats());
     });
   }
   {

@@ -45,6 +45,6 @@ rating_labels: [Bad, Average, Good]
 teacher:
   kind: synthetic             # teacher=gemini / teacher=openai for a VLM
   label_from: progress
-  thresholds: [0.5, 0.9]
+  thresholds: [0.5]
 seed: 1
 threads: 2

@@ -31,7 +31,7 @@ rating_labels: [Bad, Average, Good]
 teacher:
   kind: synthetic
   label_from: progress
-  thresholds: [0.1, 0.5]      # low cut points: early, small progress already earns Average
+  thresholds: [0.1]           # a low cut point: early, small progress already earns Average; Good = success
   accuracy: 1.0
 seed: 1
 threads: 1                    # measured: 2 threads made batch-1 reward inference 3.5x slower on a busy 2-core VM

@@ -10,5 +10,5 @@ progress_goal: 0.0            # progress is -(ball-to-goal distance)
 num_ratings: 2
 rating_labels: [Bad, Good]
 teacher:
-  thresholds: [1.0]           # Good only for success (progress 1)
+  thresholds: []              # n = 2: Bad unless success
   accuracy: 0.668

@@ -11,5 +11,5 @@ progress_goal: 0.0            # progress is -(cube-to-hole distance): 0 when don
 num_ratings: 2
 rating_labels: [Bad, Good]
 teacher:
-  thresholds: [1.0]           # Good only for success (progress 1)
+  thresholds: []              # n = 2: Bad unless success
   accuracy: 0.9               # synthetic stand-in: Gemini's measured accuracy (appendix F)

@@ -135,7 +135,7 @@ def main():
     env = erlvlm.make("drawer-open-v2", image_size=64, max_episode_steps=100)
     frames, progress = collect(env, args.episodes, rng)
     vlm = {k: v for k, v in (("base_url", args.base_url), ("model", args.model)) if v}
-    teacher = erlvlm.Teacher(args.teacher, thresholds=[0.3, 0.7], **vlm)
+    teacher = erlvlm.Teacher(args.teacher, thresholds=[0.3], **vlm)
     answers = teacher.rate(frames, TASK, progress=progress)
     rated = [i for i, a in enumerate(answers) if a.ok]  # a failed query is never a rating
     ratings = np.array([answers[i].rating for i in rated])

@@ -14,4 +14,4 @@ least_reward_update: 0        # early stop from the first pass
 num_ratings: 3                # unused by preferences; the dataset's scale
 rating_labels: [Bad, Average, Good]
 teacher:
-  thresholds: [0.5, 0.9]
+  thresholds: [0.5]

@@ -1,13 +1,16 @@
-# Synthetic teacher for MetaWorld Sweep Into: ratings from ground-truth progress and success, with
-# the accuracy the paper measured for Gemini on this task (appendix F: 0.9). Note that
-# teacher.accuracy is P(answer = true class) over all classes, while the paper's figure counts
-# only Bad and Good answers against success; see docs/TEACHERS.md.
+# Synthetic teacher for MetaWorld Sweep Into, standing in for Gemini as the paper measured it
+# (appendix F: binary accuracy 0.90 on the expert trajectory, Bad and Good against success,
+# n = 2 as in the authors' run). teacher.noise is calibrated so that
+#   erlvlm consistency --task sweep-into --teacher synthetic --config configs/teachers/synthetic_sweep_into.yaml --trials 10
+# reports it (`--calibrate 0.90` prints the value; docs/TEACHERS.md lists the figures).
 teacher:
   kind: synthetic
   label_from: progress
-  thresholds: [0.5, 0.9]      # progress cut points of Average and Good; success is always Good
-  accuracy: 0.9
+  thresholds: []              # n = 2: Bad unless success
+  noise: 0.43                   # sd of the image-seeded perception error (progress units)
+  success_margin: 0.5
+  consistency: 0.5            # half the error variance fixed per image, half drawn per call
   seed: 0
-num_ratings: 3
-rating_labels: [Bad, Average, Good]
+num_ratings: 2
+rating_labels: [Bad, Good]
 task_description: "place the green cube so that it lies on the square hole"

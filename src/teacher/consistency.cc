@@ -1,5 +1,6 @@
 #include "erlvlm/teacher/consistency.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
@@ -12,6 +13,7 @@
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/gnuplot.h"
 #include "erlvlm/core/system.h"
+#include "internal.h"
 
 namespace fs = std::filesystem;
 
@@ -54,6 +56,44 @@ Trajectory load_recording(const std::string& dir, int episode, int stride) {
   return t;
 }
 
+namespace {
+
+// Mean and population sd of the numbers that are not NaN (NaN when there are none).
+std::pair<double, double> mean_sd(const std::vector<double>& v) {
+  double s = 0, s2 = 0;
+  int k = 0;
+  for (double a : v)
+    if (!std::isnan(a)) s += a, s2 += a * a, ++k;
+  if (!k) return {std::numeric_limits<double>::quiet_NaN(), std::numeric_limits<double>::quiet_NaN()};
+  const double m = s / k;
+  return {m, std::sqrt(std::max(0.0, s2 / k - m * m))};
+}
+
+bool same_image(const Image& a, const Image& b) {
+  return a.width == b.width && a.height == b.height && a.pixels == b.pixels;
+}
+
+}  // namespace
+
+std::vector<double> run_weights(const std::vector<Image>& frames) {
+  std::vector<double> w(frames.size());
+  for (size_t i = 0; i < frames.size();) {
+    size_t j = i + 1;
+    while (j < frames.size() && same_image(frames[j], frames[i])) ++j;
+    for (size_t k = i; k < j; ++k) w[k] = 1.0 / static_cast<double>(j - i);
+    i = j;
+  }
+  return w;
+}
+
+std::vector<double> normalized_progress(const std::vector<double>& progress) {
+  if (progress.empty()) return {};
+  const double lo = progress.front(), hi = *std::max_element(progress.begin(), progress.end());
+  std::vector<double> out;
+  for (double p : progress) out.push_back(hi > lo ? std::clamp((p - lo) / (hi - lo), 0.0, 1.0) : 0.0);
+  return out;
+}
+
 ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, int trials) {
   if (traj.frames.size() != traj.success.size())
     throw Error("consistency: need one success flag per frame");
@@ -61,17 +101,20 @@ ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, in
   r.num_ratings = teacher.num_ratings();
   r.success = traj.success;
   r.steps = traj.steps;
+  const std::vector<double> progress = normalized_progress(traj.progress);
   std::vector<Segment> segments(traj.frames.size());
   for (size_t i = 0; i < segments.size(); ++i) {
     segments[i].frames = {traj.frames[i]};
     segments[i].success = {traj.success[i]};
-    if (i < traj.progress.size()) segments[i].progress = {traj.progress[i]};
+    if (i < progress.size()) segments[i].progress = {progress[i]};
   }
+  const std::vector<double> weight = run_weights(traj.frames);
   const int top = r.num_ratings - 1;
   for (int t = 0; t < trials; ++t) {
     auto answers = teacher.rate(segments);
     std::vector<std::optional<int>> row;
-    int counted = 0, correct = 0;
+    double counted = 0, correct = 0;
+    int counted_steps = 0, correct_steps = 0;
     for (size_t i = 0; i < answers.size(); ++i) {
       if (!answers[i].ok()) {
         ++r.failures;
@@ -81,13 +124,15 @@ ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, in
       int v = *answers[i].rating;
       row.push_back(v);
       if (v == 0 || v == top) {
-        ++counted;
-        correct += (v == top) == static_cast<bool>(traj.success[i]);
+        const bool right = (v == top) == static_cast<bool>(traj.success[i]);
+        counted += weight[i], correct += right * weight[i];
+        ++counted_steps, correct_steps += right;
       }
     }
     r.ratings.push_back(row);
-    r.accuracy.push_back(counted ? static_cast<double>(correct) / counted
-                                 : std::numeric_limits<double>::quiet_NaN());
+    const double nan = std::numeric_limits<double>::quiet_NaN();
+    r.accuracy.push_back(counted > 0 ? correct / counted : nan);
+    r.step_accuracy.push_back(counted_steps ? static_cast<double>(correct_steps) / counted_steps : nan);
   }
   double sum = 0;
   for (size_t i = 0; i < segments.size(); ++i) {
@@ -101,14 +146,50 @@ ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& traj, in
     sum += r.agreement.back();
   }
   r.mean_agreement = segments.empty() ? 0 : sum / segments.size();
-  double s = 0, s2 = 0;
-  int k = 0;
-  for (double a : r.accuracy)
-    if (!std::isnan(a)) s += a, s2 += a * a, ++k;
-  r.accuracy_mean = k ? s / k : std::numeric_limits<double>::quiet_NaN();
-  r.accuracy_std = k ? std::sqrt(std::max(0.0, s2 / k - r.accuracy_mean * r.accuracy_mean))
-                     : std::numeric_limits<double>::quiet_NaN();
+  std::tie(r.accuracy_mean, r.accuracy_std) = mean_sd(r.accuracy);
+  std::tie(r.step_accuracy_mean, r.step_accuracy_std) = mean_sd(r.step_accuracy);
   return r;
+}
+
+double calibrate_noise(const Trajectory& traj, const Config& config, double target, int trials, int seeds) {
+  if (!(target > 0 && target <= 1)) throw Error("calibrate: the target accuracy must be in (0, 1]");
+  if (config.get_string("teacher.kind") != "synthetic") throw Error("calibrate: teacher.kind must be synthetic");
+  // The error model sees an image only through its identity, so small stand-in images (one per
+  // distinct frame) calibrate as the frames would, without hashing every pixel in every pass.
+  Trajectory light = traj;
+  std::vector<size_t> first_of(traj.frames.size());
+  for (size_t i = 0; i < traj.frames.size(); ++i) {
+    first_of[i] = i;
+    for (size_t j = 0; j < i; ++j)
+      if (first_of[j] == j && same_image(traj.frames[j], traj.frames[i])) {
+        first_of[i] = j;
+        break;
+      }
+    Image stand_in(4, 1);
+    for (int b = 0; b < 8; ++b) stand_in.pixels[b] = static_cast<uint8_t>(first_of[i] >> (8 * b));
+    light.frames[i] = stand_in;
+  }
+  auto accuracy_at = [&](double noise) {
+    double sum = 0;
+    int k = 0;
+    for (int s = 0; s < seeds; ++s) {
+      Config c = config;
+      c.set("teacher.noise", format_number(noise), "calibration");
+      c.set("teacher.seed", std::to_string(s), "calibration");
+      auto t = make_teacher(c);
+      const auto r = check_consistency(*t, light, trials);
+      for (double a : r.accuracy)
+        if (!std::isnan(a)) sum += a, ++k;
+    }
+    return k ? sum / k : 1.0;
+  };
+  double lo = 0, hi = 8;
+  if (accuracy_at(hi) > target) return hi;  // not reachable: the most noise there is
+  for (int i = 0; i < 30; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (accuracy_at(mid) > target ? lo : hi) = mid;
+  }
+  return 0.5 * (lo + hi);
 }
 
 namespace {
@@ -134,6 +215,8 @@ void write_consistency_report(const ConsistencyResult& r, const std::vector<std:
   nlohmann::json acc = nlohmann::json::array();
   for (double a : r.accuracy) acc.push_back(number_or_null(a));
   j["accuracy"] = acc;
+  j["step_accuracy_mean"] = number_or_null(r.step_accuracy_mean);
+  j["step_accuracy_std"] = number_or_null(r.step_accuracy_std);
   j["failures"] = r.failures;
   nlohmann::json rows = nlohmann::json::array();
   for (const auto& row : r.ratings) {

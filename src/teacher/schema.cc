@@ -129,15 +129,29 @@ ConfigSchema teacher_config_schema() {
                   "env return in equal-width bins (RbRL)",
                   {"progress", "return"})
       .add_double_list("teacher.thresholds", {},
-                       "synthetic: n-1 increasing progress cut points (default i/n); success "
-                       "always gives the top rating")
+                       "synthetic: n-2 increasing progress cut points of the classes below the "
+                       "top (default i/(n-1)); the top class is success. A list of n-1 (the old "
+                       "form) is read as its first n-2")
       .add_double_list("teacher.return_range", {},
                        "synthetic: [min, max] env return for the bins (default: the batch's)")
+      .add_double("teacher.noise", 0.0,
+                  "synthetic: sd of the image-seeded perception error, in progress units (0 = "
+                  "exact; configs/teachers/synthetic_*.yaml hold values calibrated to the paper)")
+      .add_double("teacher.success_margin", 0.5,
+                  "synthetic: how far past the success line (progress 1) a solved frame is "
+                  "perceived; with teacher.noise it sets how often success is missed")
+      .add_double("teacher.consistency", 0.5,
+                  "synthetic: share of the perception error's variance fixed per image; the rest "
+                  "is drawn anew in each rate/compare call (a VLM's run-to-run variation)")
+      .add_int("teacher.trial", 0,
+               "synthetic: index of the first rate/compare call (each call advances it); with "
+               "teacher.seed it fixes the per-call part of the error")
       .add_double("teacher.accuracy", 1.0,
-                  "synthetic: probability the answer is the true class (else a uniformly random "
-                  "other class)")
+                  "synthetic, legacy: probability the answer is the true class, else a uniformly "
+                  "random other class, drawn per query (not with teacher.noise)")
       .add_double_list("teacher.confusion", {},
-                       "synthetic: n*n row-major P(answer | true class); overrides accuracy");
+                       "synthetic, legacy: n*n row-major P(answer | true class) drawn per query; "
+                       "overrides accuracy (not with teacher.noise)");
   return s;
 }
 

@@ -78,6 +78,7 @@ Feedback::Feedback(const Config& config, const LoopSettings& settings, const Run
   gt.set("teacher.label_from", "progress", "ground truth");
   gt.set("teacher.accuracy", "1.0", "ground truth");
   gt.set("teacher.confusion", "[]", "ground truth");
+  gt.set("teacher.noise", "0", "ground truth");
   truth_ = teacher::make_teacher(gt);
 }
 
@@ -86,7 +87,12 @@ fs::path Feedback::answers_file() const { return settings_.preferences() ? run_.
 teacher::Teacher& Feedback::teacher_for_session(std::unique_ptr<teacher::Teacher>& synthetic) {
   if (vlm_teacher_) return *vlm_teacher_;
   Config tc = config_;
-  tc.set("teacher.seed", std::to_string(session_teacher_seed(settings_.teacher_seed, sessions_)), "session");
+  // The image-dependent noise keeps a frame's lasting misjudgement across sessions, as a VLM
+  // does (only its varying share is drawn again); the per-query coin flips need a new stream.
+  if (config_.get_double("teacher.noise") > 0)
+    tc.set("teacher.trial", std::to_string(sessions_), "session");
+  else
+    tc.set("teacher.seed", std::to_string(session_teacher_seed(settings_.teacher_seed, sessions_)), "session");
   synthetic = teacher::make_teacher(tc);
   return *synthetic;
 }

@@ -16,14 +16,15 @@ def frames(n, size=32, seed=0):
 
 def test_synthetic_teacher_rates_from_progress_and_fails_without_it():
     teacher = erlvlm.Teacher("synthetic", thresholds=[0.2, 0.6])
-    answers = teacher.rate(frames(3), TASK, progress=[0.1, 0.5, 0.9])
+    answers = teacher.rate(frames(3), TASK, progress=[0.1, 0.5, 0.9], success=[False, False, True])
     assert [a.rating for a in answers] == [0, 1, 2]
     assert [a.label for a in answers] == ["Bad", "Average", "Good"] and all(a.ok for a in answers)
     failed = teacher.rate(frames(1), TASK)[0]
     assert not failed.ok and failed.rating is None and failed.label is None
     assert failed.failure == "no_ground_truth" and failed.error
-    segments = teacher.rate(frames(4).reshape(2, 2, 32, 32, 3), TASK, progress=[[0, 0.1], [0.5, 0.95]])
-    assert [a.rating for a in segments] == [0, 2]  # a segment's rating is its last frame's
+    segments = teacher.rate(frames(4).reshape(2, 2, 32, 32, 3), TASK, progress=[[0, 0.1], [0.5, 0.95]],
+                            success=[[False, False], [False, True]])
+    assert [a.rating for a in segments] == [0, 2]  # a segment's rating is its last frame's; Good means success
 
 
 @pytest.fixture

@@ -92,14 +92,14 @@ TEST(Synthetic, PerfectTeacherFollowsThresholdsAndSuccess) {
   auto a = t->rate({truth(0.1, false), truth(0.5, false), truth(0.9, false), truth(0.2, true)});
   EXPECT_EQ(*a[0].rating, 0);
   EXPECT_EQ(*a[1].rating, 1);
-  EXPECT_EQ(*a[2].rating, 2);
+  EXPECT_EQ(*a[2].rating, 1);  // Good means success, however far the progress
   EXPECT_EQ(*a[3].rating, 2);
   EXPECT_EQ(a[3].label, "Good");
-  auto custom = make_teacher(synthetic({"teacher.thresholds=[0.8, 0.95]"}));
+  auto custom = make_teacher(synthetic({"teacher.thresholds=[0.8]"}));
   EXPECT_EQ(*custom->rate({truth(0.5, false)})[0].rating, 0);
 }
 
-TEST(Synthetic, MeasuredAccuracyMatchesConfigured) {
+TEST(Synthetic, LegacyAccuracyMatchesConfigured) {
   // The paper's Drawer Open figure: 65 %. 20,000 draws: sampling sd 0.34 %; allow 4 sd.
   const int n = 20000;
   std::vector<Segment> segs;

@@ -2,7 +2,10 @@
 // The paper's consistency check (appendix F): rate every step of an expert trajectory several
 // times, then report per-step agreement between trials and accuracy against task success
 // (only the extreme labels count: the lowest is right on a failed step, the highest on a
-// successful one), with a picture drawn by gnuplot.
+// successful one), with a picture drawn by gnuplot. Steps that repeat the previous step's image
+// (a scene at rest after success) weigh together as one step in `accuracy`, so that one image
+// held for most of an episode does not decide the figure alone; `step_accuracy` counts every
+// step. The two are equal when no image repeats.
 #include <optional>
 #include <string>
 #include <vector>
@@ -31,14 +34,30 @@ struct ConsistencyResult {
   std::vector<std::vector<std::optional<int>>> ratings;  // [trial][step]; empty = failed
   std::vector<double> agreement;   // per step: share of answered trials giving the modal rating
   double mean_agreement = 0;
-  std::vector<double> accuracy;    // per trial (NaN when no extreme label was given)
+  std::vector<double> accuracy;    // per trial, runs of one image weighing as one step (NaN when
+                                   // no extreme label was given)
   double accuracy_mean = 0, accuracy_std = 0;
+  std::vector<double> step_accuracy;  // per trial, every step counting once
+  double step_accuracy_mean = 0, step_accuracy_std = 0;
   int failures = 0;
 };
 
 // Each trial rates every step (one single-frame segment per step) in one rate() call. The
-// teacher should not answer from its store, or every trial repeats the first.
+// teacher should not answer from its store, or every trial repeats the first. The progress the
+// teacher is given is the trajectory's, rescaled from its first value (0) to its largest (1), as
+// a training run rescales it from the episode's start to progress_goal.
 ConsistencyResult check_consistency(Teacher& teacher, const Trajectory& trajectory, int trials);
+
+// Per step, 1 / the length of the run of consecutive identical images it belongs to.
+std::vector<double> run_weights(const std::vector<Image>& frames);
+// Rescaled to [0, 1] from the first value to the largest (all 0 when none is larger).
+std::vector<double> normalized_progress(const std::vector<double>& progress);
+
+// The synthetic teacher's teacher.noise at which check_consistency's accuracy on `trajectory`,
+// averaged over teacher seeds 0..seeds-1 of `trials` trials each, equals `target` (bisection;
+// the other teacher.* keys as in `config`). 8 when even that much noise stays above the target.
+double calibrate_noise(const Trajectory& trajectory, const Config& config, double target, int trials = 10,
+                       int seeds = 8);
 
 // Writes out_dir/consistency.json (the figures and every rating), consistency.dat, the gnuplot
 // script consistency.gp and the picture consistency.png (rows: success, then one per trial).
