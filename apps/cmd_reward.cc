@@ -5,7 +5,6 @@
 #include <filesystem>
 #include <memory>
 #include <nlohmann/json.hpp>
-#include <unistd.h>
 
 #include "commands.h"
 #include "erlvlm/core/config.h"
@@ -16,6 +15,7 @@
 #include "erlvlm/reward/dataset.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/reward/example_dataset.h"
+#include "erlvlm/reward/model_dir.h"
 #include "erlvlm/reward/rating_model.h"
 #include "erlvlm/reward/trainer.h"
 
@@ -44,66 +44,11 @@ void print_summary(const RatingDataset& data, const FitSummary& summary) {
   }
 }
 
-// Where a fit may write its model: a new folder, an empty one, or (with --force) one that holds
-// a model. Anything else is the user's and is refused before the fit, as is a folder that
-// holds the dataset. The path comes back without a trailing separator, so that its scratch
-// sibling lies beside it.
-fs::path model_out_dir(const std::string& out_arg, const std::string& data, bool force) {
-  fs::path out = fs::absolute(out_arg).lexically_normal();
-  if (out.filename().empty()) out = out.parent_path();
-  if (out == out.root_path()) throw Error("--out " + out_arg + ": a model needs a folder of its own");
-  std::error_code ec;
-  const fs::path data_dir = fs::weakly_canonical(fs::absolute(data), ec);
-  const fs::path out_real = fs::weakly_canonical(out, ec);
-  const auto [end, _] = std::mismatch(out_real.begin(), out_real.end(), data_dir.begin(), data_dir.end());
-  if (end == out_real.end()) throw Error("--out " + out_arg + " holds the dataset --data " + data + ": choose another --out");
-  if (!fs::exists(out)) return out;
-  if (!fs::is_directory(out)) throw Error("--out " + out_arg + " exists and is not a folder");
-  if (fs::exists(out / "model.yaml")) {
-    if (!force) throw Error("--out " + out_arg + " already holds a model; choose another --out or pass --force");
-    return out;
-  }
-  if (!fs::is_empty(out))
-    throw Error("--out " + out_arg + " is not empty and holds no model: choose a new or empty folder (nothing in it was changed)");
-  return out;
-}
-
-// A scratch folder beside `out` that did not exist before (so removing it removes nothing of
-// the user's): the model appears at `out` only when the whole of it is written.
-fs::path new_scratch_dir(const fs::path& out) {
-  for (int i = 0;; ++i) {
-    fs::path scratch = out;
-    scratch += ".partial-" + std::to_string(::getpid()) + (i ? "-" + std::to_string(i) : std::string());
-    std::error_code ec;
-    if (fs::create_directory(scratch, ec)) return scratch;
-    if (ec) throw Error("cannot create " + scratch.string() + ": " + ec.message());
-  }
-}
-
-// Moves the written model to `out`: an empty folder is replaced by the rename itself; an old
-// model (--force) is moved aside first and removed only once the new one is in place.
-void replace_model_dir(const fs::path& scratch, const fs::path& out) {
-  std::error_code ec;
-  fs::path old;
-  if (fs::exists(out / "model.yaml")) {
-    old = new_scratch_dir(out.string() + ".old");
-    fs::remove(old);
-    fs::rename(out, old, ec);
-    if (ec) throw Error("cannot move the old model " + out.string() + " aside: " + ec.message());
-  }
-  fs::rename(scratch, out, ec);
-  if (ec) {
-    if (!old.empty()) fs::rename(old, out);
-    throw Error("cannot move the model into " + out.string() + ": " + ec.message());
-  }
-  if (!old.empty()) fs::remove_all(old, ec);
-}
-
 void run_fit(const FitArgs& a) {
   Config config = Config::resolve(reward_config_schema(), a.configs, a.overrides);
   FitSettings settings = fit_settings_from(config);
   NetSpec spec = net_spec_from(config);
-  const fs::path out = model_out_dir(a.out, a.data, a.force);
+  const fs::path out = check_model_dir(a.out, a.force, "--out " + a.out, "choose another --out or pass --force", a.data);
   const int threads = compute_threads_from(config);
   compute::set_compute_threads(threads);
 
@@ -133,7 +78,6 @@ void run_fit(const FitArgs& a) {
   });
   progress.finish();
 
-  const fs::path scratch = new_scratch_dir(out);
   nlohmann::json summary_json{{"passes", summary.passes.size()},
                               {"stopped_early", summary.stopped_early},
                               {"loss", summary.last().loss},
@@ -145,16 +89,11 @@ void run_fit(const FitArgs& a) {
   std::vector<double> class_acc;
   for (double v : summary.last().class_accuracy) class_acc.push_back(std::isnan(v) ? -1.0 : v);
   summary_json["class_accuracy"] = class_acc;
-  try {
+  write_model_dir(out, [&](const fs::path& scratch) {
     ensemble.save(scratch.string());
     config.save((scratch / "config.yaml").string());
     write_file_atomic((scratch / "fit_summary.json").string(), summary_json.dump(2) + "\n");
-    replace_model_dir(scratch, out);
-  } catch (...) {
-    std::error_code ec;
-    fs::remove_all(scratch, ec);
-    throw;
-  }
+  });
   print_summary(data, summary);
   std::printf("model written to %s\n", out.c_str());
 }

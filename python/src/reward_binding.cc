@@ -17,6 +17,7 @@
 #include "erlvlm/reward/config.h"
 #include "erlvlm/reward/dataset.h"
 #include "erlvlm/reward/ensemble.h"
+#include "erlvlm/reward/model_dir.h"
 #include "erlvlm/reward/trainer.h"
 
 namespace erlvlm::python {
@@ -159,20 +160,14 @@ class PyRewardModel {
   }
 
   // A new or empty folder, or (overwrite) one that holds a model: never a folder of the user's.
+  // The model appears there whole or not at all.
   void save(const std::string& dir, bool overwrite) const {
-    const fs::path out(dir);
-    if (fs::exists(out)) {
-      if (!fs::is_directory(out)) throw Error("save: " + dir + " exists and is not a folder");
-      if (fs::exists(out / "model.yaml")) {
-        if (!overwrite) throw Error("save: " + dir + " already holds a model; pass overwrite=True to replace it");
-      } else if (!fs::is_empty(out)) {
-        throw Error("save: " + dir + " is not empty and holds no model: choose a new or empty folder");
-      }
-    }
-    fs::create_directories(out);
-    if (config_) config_->save((out / "config.yaml").string());
-    if (!summary_.empty()) write_file_atomic((out / "fit_summary.json").string(), summary_);
-    ensemble_.save(dir);  // model.yaml last: the folder holds a model once it is there
+    const fs::path out = check_model_dir(dir, overwrite, "save: " + dir, "pass overwrite=True to replace it");
+    write_model_dir(out, [&](const fs::path& scratch) {
+      if (config_) config_->save((scratch / "config.yaml").string());
+      if (!summary_.empty()) write_file_atomic((scratch / "fit_summary.json").string(), summary_);
+      ensemble_.save(scratch.string());
+    });
   }
 
   py::array_t<float> predict(const py::array& frames, bool members, int64_t batch) {
