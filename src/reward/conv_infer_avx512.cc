@@ -160,8 +160,7 @@ void conv_layer(const T* images, int64_t n, int64_t height, int64_t width, int64
 }
 
 // The linear head, sum_k x[k] w[k] over n (a multiple of 16) activations, in four running sums
-// of 16 lanes: one scalar sum waits on each add's latency, ~4 cycles a product (~3% of an
-// image's inference on the Intel VM).
+// of 16 lanes: one running sum would wait on each add's latency.
 template <typename T>
 ERLVLM_AVX512_TARGET float head_dot(const T* x, const float* w, int64_t n) {
   __m512 sums[4] = {_mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps()};

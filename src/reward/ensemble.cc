@@ -135,8 +135,8 @@ ImageRewardNetImpl::ImageRewardNetImpl(int64_t image_size) {
 
 torch::Tensor ImageRewardNetImpl::forward(const torch::Tensor& x) {
   // Every layer channels-last, conv1 included (image_input() writes that layout directly):
-  // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, 2x the
-  // time of the convolution itself.
+  // oneDNN's NCHW conv1 wrote a blocked output that cost a reorder plus a transpose, more than
+  // the convolution itself (bench_reward).
   auto h = conv_relu(conv1, x.contiguous(torch::MemoryFormat::ChannelsLast));
   h = conv_relu(conv2, h);
   h = conv_relu(conv3, h);
@@ -223,8 +223,8 @@ torch::Tensor RewardEnsemble::all_member_rewards(const torch::Tensor& frames, in
           out[m].slice(0, start + lo, start + hi).copy_(members_[m].forward(part));
       });
     } else {
-      // A single image runs fastest on one core: 1.45 ms for the 3 members here, against
-      // 1.6 ms on two OpenMP threads and 2.0 ms with the members spread over the cores.
+      // A single image runs fastest on one core: OpenMP's barriers, or the members spread
+      // over the cores, cost more than they save (bench_reward's BM_Inference at batch 1).
       const int before = torch::get_num_threads();
       const bool one_core = before >= 2 && spec_.kind == NetKind::Cnn;
       if (one_core) compute::set_omp_threads(1);

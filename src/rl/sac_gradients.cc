@@ -34,9 +34,9 @@ enum Slot : size_t {
 // tasks run on the OpenMP threads, each task's products on its own thread (oneDNN's sgemm is
 // single-threaded inside a parallel region). When the two cores split every product instead,
 // about a quarter of their time went to waiting at each product's end (perf: 27% of samples
-// in libgomp); as tasks the update takes 8.2 ms on two threads against 10.2-10.4 (bench_rl,
-// the binaries alternating). The split is fixed, not taken from the thread count, so an
-// update computes the same numbers on one thread or two.
+// in libgomp); as tasks the update is faster on two threads (bench_rl's BM_SacUpdate). The
+// split is fixed, not taken from the thread count, so an update computes the same numbers on
+// one thread or two.
 constexpr int64_t kTasks = 2;
 
 template <class Task>

@@ -1,8 +1,8 @@
 #pragma once
 // The SAC update's elementwise loops (sac_gradients.cc), in their own translation unit: it is
 // built without torch's precompiled header and with -fno-math-errno (sqrt of a second moment
-// never sets errno; without the flag GCC cannot vectorise Adam's loop: 0.9 ms against 0.12 ms
-// for the critic's 286k parameters here), and each loop is compiled for several x86 levels and
+// never sets errno; without the flag GCC cannot vectorise Adam's loop), and each loop is
+// compiled for several x86 levels and
 // picked at load time (the baseline build has only SSE2).
 #include <cstdint>
 

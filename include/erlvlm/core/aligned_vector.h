@@ -2,9 +2,8 @@
 // A std::vector whose data starts on a 64-byte cache line, for the hand-written kernels' packed
 // weights and activations. Why: they load and store whole 64-byte vectors, and glibc's malloc
 // aligns to 16 bytes only, so a buffer may start off a line, and then every such access spans
-// two. On the Intel VM (Skylake-SP) conv3's and conv4's inference ran 15-30% slower with their
-// weights 16 bytes off a line than on one, in the same process (docs/TRAIN.md); where a run's
-// buffers fell was chance, one reason the figures moved from session to session.
+// two. Measured on a Skylake-SP VM, conv3's and conv4's inference slowed with their weights off
+// a line (docs/LOG.md); where a run's buffers fell was chance.
 #include <cstddef>
 #include <new>
 #include <vector>

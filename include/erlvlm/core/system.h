@@ -17,9 +17,9 @@ void keep_freed_memory_for_reuse();
 // it creates afterwards inherit the mode. Why: x86 CPUs handle a subnormal operand with a slow
 // microcode assist, and SAC's Adam keeps them: a unit whose gradient is 0 sees its first moment
 // shrink by 0.9 a step into the subnormal range, where rounding holds it for good (0.9 x 4
-// times the smallest subnormal rounds back to 4 times it). After 2,500 steps of the sweep-into
-// preset 13-23% of a bias's moments were subnormal and the loop's steps were measurably slower
-// (docs/LOG.md). Nothing computed here needs them. Call at the
+// times the smallest subnormal rounds back to 4 times it); in the sweep-into preset many of a
+// bias's moments became subnormal and the loop's steps slowed (docs/LOG.md). Nothing computed
+// here needs them. Call at the
 // start of main(); reward::set_compute_threads also sets it on every OpenMP thread.
 void flush_subnormals_to_zero();
 

@@ -68,8 +68,8 @@ class RewardEnsemble {
 
   // The image CNN's inference (rewards of uint8 frames) runs every layer by hand
   // (src/reward/conv_infer_kernel.h) where the CPU has AVX-512, in float, or with
-  // set_inference_bf16(true) in bfloat16 (weights, activations; sums in float): ~2.6x the float
-  // speed at batch 256 on an AVX512-BF16 CPU, rewards within 3e-3 of float
+  // set_inference_bf16(true) in bfloat16 (weights, activations; sums in float): faster on an
+  // AVX512-BF16 CPU (bench_reward's BM_Inference), rewards within 3e-3 of float
   // (reward_infer_precision; tests/reward/ensemble_test.cc measures it). Training stays float
   // (torch's modules): the packed copy of the weights follows every change of the float ones
   // (optimiser steps, load). bf16 throws where the CPU has no AVX512-BF16.

@@ -5,8 +5,8 @@
 // whose 0.3.21 runs its AVX2 (Haswell) kernels on the AVX-512 CPUs this project targets (the
 // environment pins OPENBLAS_CORETYPE=Haswell; newer kernels are wrong on some processors).
 // oneDNN, already loaded by libtorch for the convolutions, picks its kernels per CPU itself:
-// at SAC's shapes (batch 512, 256 units) its sgemm is ~2x OpenBLAS's on one thread and
-// ~2.3x on two (bench_rl BM_Gemm). Same float32 arithmetic, another summation order.
+// at SAC's shapes (batch 512, 256 units) its sgemm beats OpenBLAS's on one thread and on two
+// (bench_rl's BM_Gemm). Same float32 arithmetic, another summation order.
 // oneDNN runs on the OpenMP threads (torch::set_num_threads), not on OpenBLAS's pool.
 #include <torch/torch.h>
 

@@ -4,8 +4,8 @@
 //
 // Why: through autograd one SAC update at the paper's sizes issued ~2,000 tensor operations
 // (views, scalar wrappers, per-parameter Adam ops), and those took more time than its matrix
-// products: 15.8 ms an update on 2 threads, of which the products were ~6.6 ms. Here the same
-// arithmetic is a fixed sequence of sgemm calls (rl/dense.h) and a few fused loops; the
+// products (docs/PERFORMANCE.md). Here the same arithmetic is a fixed sequence of sgemm calls
+// (rl/dense.h) and a few fused loops; the
 // results agree with autograd's to float rounding (tests/rl/sac_gradients_test.cc, which keeps
 // the autograd formulation as the reference).
 //

@@ -17,12 +17,12 @@ namespace erlvlm::env {
 struct RenderQuality {
   bool shadows = false;
   bool multisampling = false;  // the model's offsamples (MetaWorld: 4x)
-  // Reflective planes make MuJoCo draw the whole scene once more, mirrored (~40% of a fast
-  // frame here). The three tasks' cameras see no reflecting plane: their frames are the same
+  // Reflective planes make MuJoCo draw the whole scene once more, mirrored (bench_env's
+  // BM_Render). The three tasks' cameras see no reflecting plane: their frames are the same
   // bytes without it (test RenderTest.FastDropsOnlyInvisibleReflections).
   bool reflections = false;
 
-  // No shadows, multisampling or reflections: ~10x cheaper than full on llvmpipe.
+  // No shadows, multisampling or reflections: far cheaper than full on llvmpipe (BM_Render/fast, /full).
   static RenderQuality fast() { return {}; }
   // As the scene XML says (MetaWorld: shadows, 4x MSAA), matching the reference images.
   static RenderQuality full() { return {true, true, true}; }
