@@ -1,6 +1,8 @@
-# drawer-open, quick: 30,000 steps in about 10-18 minutes on a busy 2-core machine (synthetic teacher,
-# 71x71 frames kept in memory, smaller SAC, shorter episodes, a small budget). It shows the
-# reward being learned (erlvlm report: expert_reward.png); measured policy success: docs/TRAIN.md.
+# drawer-open, quick: 30,000 steps in about 8 minutes on a busy 2-core machine (synthetic teacher,
+# 71x71 frames kept in memory, smaller SAC, shorter episodes, a small budget). The README's first
+# command runs it beside its no-feedback control (method=none); measured: docs/RESULTS.md.
+# From the fixed start only: from random starts (init=random: the hand 15 cm further back and 5 cm
+# higher) 30,000 steps rated all 400 segments Bad and never succeeded (2 seeds, docs/RESULTS.md).
 # The task keys repeat configs/drawer-open.yaml (a file extends one base: the quick schedule).
 extends: quick.yaml
 task: drawer-open

@@ -10,6 +10,8 @@
 #include <functional>
 #include <set>
 #include <sstream>
+#include <type_traits>
+#include <variant>
 
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
@@ -459,5 +461,24 @@ std::string Config::to_yaml() const {
 }
 
 void Config::save(const std::string& path) const { write_file_atomic(path, to_yaml()); }
+
+std::string Config::value_text(const std::string& key) const {
+  const auto value_of = [this](const std::string& k) -> const ConfigValue& {
+    const auto it = values_.find(k);
+    if (it == values_.end()) throw Error("unknown config key " + k);
+    return it->second;
+  };
+  std::ostringstream s;
+  std::visit(
+      [&s](const auto& v) {
+        using T = std::decay_t<decltype(v)>;
+        if constexpr (std::is_same_v<T, bool>) s << (v ? "true" : "false");
+        else if constexpr (std::is_same_v<T, std::vector<std::string>> || std::is_same_v<T, std::vector<double>>)
+          for (const auto& x : v) s << x << ",";
+        else s << v;
+      },
+      value_of(key));
+  return s.str();
+}
 
 }  // namespace erlvlm

@@ -1,5 +1,7 @@
 #include "erlvlm/env/env.h"
 
+#include <algorithm>
+
 #include "erlvlm/core/error.h"
 #include "metaworld/sawyer_env.h"
 
@@ -11,12 +13,15 @@ using metaworld::SawyerTask;
 struct TaskEntry {
   const char* name;
   std::unique_ptr<SawyerTask> (*make)();
+  double progress_goal;  // StepInfo::progress of a finished task
 };
 
+// drawer-open's progress is the opening in m (success from ~0.13); the others' is minus a
+// distance to the target, 0 when done.
 const TaskEntry kTasks[] = {
-    {"sweep-into", metaworld::make_sweep_into_task},
-    {"drawer-open", metaworld::make_drawer_open_task},
-    {"soccer", metaworld::make_soccer_task},
+    {"sweep-into", metaworld::make_sweep_into_task, 0.0},
+    {"drawer-open", metaworld::make_drawer_open_task, 0.16},
+    {"soccer", metaworld::make_soccer_task, 0.0},
 };
 
 std::string joined_task_names() {
@@ -41,6 +46,17 @@ std::string canonical_task_name(const std::string& name) {
   for (const TaskEntry& t : kTasks)
     if (base == t.name) return base;
   throw Error("unknown task '" + name + "' (known: " + joined_task_names() + ")");
+}
+
+double task_progress_goal(const std::string& task) {
+  const std::string name = canonical_task_name(task);
+  for (const TaskEntry& t : kTasks)
+    if (name == t.name) return t.progress_goal;
+  return 0;
+}
+
+double episode_progress(double progress, double start, double goal) {
+  return goal != start ? std::clamp((progress - start) / (goal - start), 0.0, 1.0) : 0.0;
 }
 
 ConfigSchema env_config_schema() {

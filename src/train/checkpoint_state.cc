@@ -1,4 +1,4 @@
-#include "checkpoint_state.h"
+#include "erlvlm/train/checkpoint_state.h"
 
 #include <cmath>
 #include <sstream>

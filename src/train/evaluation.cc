@@ -1,4 +1,4 @@
-#include "evaluation.h"
+#include "erlvlm/train/evaluation.h"
 
 #include <algorithm>
 #include <cmath>
@@ -11,7 +11,7 @@
 namespace erlvlm::train {
 namespace fs = std::filesystem;
 
-EvalResult evaluate_policy(env::Env& env, rl::SacAgent& agent, uint64_t seed, int episodes, const FrameReward& learned,
+EvalResult evaluate_policy(env::Env& env, const Policy& policy, uint64_t seed, int episodes, const FrameReward& learned,
                            const std::string& record_dir, bool show_progress) {
   EvalResult r;
   r.episodes = episodes;
@@ -24,7 +24,7 @@ EvalResult evaluate_policy(env::Env& env, rl::SacAgent& agent, uint64_t seed, in
     bool success = false, done = false;
     double ret = 0, learned_ret = 0;
     for (int t = 0; !done; ++t) {
-      agent.act(obs.data(), act.data(), false);
+      policy(obs.data(), act.data());
       std::copy(act.begin(), act.end(), act_d.begin());
       const auto& sr = env.step(act_d);
       success = success || sr.info.success;
@@ -65,7 +65,7 @@ void write_expert_curve(env::Env& env, uint64_t seed, double progress_goal, cons
     const auto& sr = env.step(env.expert_action(obs));
     obs = sr.observation;
     if (std::isnan(p_start)) p_start = sr.info.progress;
-    const double p = episode_progress(sr.info.progress, p_start, progress_goal);
+    const double p = env::episode_progress(sr.info.progress, p_start, progress_goal);
     const double lr = learned ? learned(env.render()) : NAN;
     char line[160];
     std::snprintf(line, sizeof line, "%d,%.6f,%d,%.6f,%.6f\n", t, p, sr.info.success ? 1 : 0, sr.reward, lr);

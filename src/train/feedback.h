@@ -11,7 +11,7 @@
 #include <string>
 #include <vector>
 
-#include "checkpoint_state.h"
+#include "erlvlm/train/checkpoint_state.h"
 #include "erlvlm/core/config.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/teacher/teacher.h"

@@ -25,9 +25,9 @@
 #include "erlvlm/teacher/teacher.h"
 #include "erlvlm/train/run_dir.h"
 #include "erlvlm/train/train.h"
-#include "evaluation.h"
+#include "erlvlm/train/evaluation.h"
 #include "feedback.h"
-#include "metrics_table.h"
+#include "erlvlm/train/metrics_table.h"
 #include "settings.h"
 #include "step_rewards.h"
 #include "step_store.h"
@@ -37,23 +37,6 @@ namespace fs = std::filesystem;
 using json = nlohmann::json;
 
 namespace {
-
-std::string value_text(const Config& c, const ConfigKey& k) {
-  std::ostringstream s;
-  switch (k.type) {
-    case ConfigType::Bool: s << (c.get_bool(k.key) ? "true" : "false"); break;
-    case ConfigType::Int: s << c.get_int(k.key); break;
-    case ConfigType::Double: s << c.get_double(k.key); break;
-    case ConfigType::String: s << c.get_string(k.key); break;
-    case ConfigType::StringList:
-      for (const auto& v : c.get_string_list(k.key)) s << v << ",";
-      break;
-    case ConfigType::DoubleList:
-      for (double v : c.get_double_list(k.key)) s << v << ",";
-      break;
-  }
-  return s.str();
-}
 
 // Runs f and adds its wall time to `seconds`.
 template <typename F>
@@ -147,7 +130,7 @@ class Loop {
   std::unique_ptr<reward::RewardEnsemble> ensemble_;
   std::unique_ptr<StepStore> store_;
   std::unique_ptr<StepRewards> rewards_;
-  std::unique_ptr<Feedback> feedback_;  // null for env-reward
+  std::unique_ptr<Feedback> feedback_;  // null for env-reward and none
   std::mt19937_64 action_rng_;
 
   // The step being taken.
@@ -320,7 +303,7 @@ void Loop::take_step() {
   StepInfo info;
   info.episode = episode_;
   info.episode_step = env_->elapsed_steps() - 1;
-  info.progress = episode_progress(sr.info.progress, episode_now_.progress_start, settings_.progress_goal);
+  info.progress = env::episode_progress(sr.info.progress, episode_now_.progress_start, settings_.progress_goal);
   info.success = sr.info.success;
   info.true_reward = sr.reward;
   if (learned()) {
@@ -333,8 +316,9 @@ void Loop::take_step() {
     if (done || rewards_->batch_full(*buffer_)) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   } else {
     store_->put(slot, info, nullptr, nullptr);
-    buffer_->add(obs_.data(), act_.data(), static_cast<float>(sr.reward), next_obs_.data(), done, sr.terminated);
-    episode_now_.learned_return += static_cast<float>(sr.reward);
+    const float reward = settings_.task_reward() ? static_cast<float>(sr.reward) : 0.0f;
+    buffer_->add(obs_.data(), act_.data(), reward, next_obs_.data(), done, sr.terminated);
+    episode_now_.learned_return += reward;
   }
   episode_now_.true_return += sr.reward;
   episode_now_.success = episode_now_.success || sr.info.success;
@@ -527,15 +511,9 @@ void Loop::write_start_files(bool replace) {
 }
 
 void Loop::check_resume_config() {
-  Config saved = load_run_config(run_.root().string());
-  for (const auto& k : config_.schema().keys()) {
-    if (resume_may_change(k.key)) continue;
-    std::string a = value_text(saved, k), b = value_text(config_, k);
-    if (a != b)
-      throw Error("cannot resume " + run_.root().string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
-                  "=" + b + " (only schedule length, query budget, evaluation, threads, the reward inference's precision and teacher "
-                  "connection settings may change)");
-  }
+  train::check_resume_config(load_run_config(run_.root().string()), config_, resume_may_change, run_.root(),
+                             "only schedule length, query budget, evaluation, threads, the reward inference's "
+                             "precision and teacher connection settings may change");
 }
 
 // ---- Evaluation and metrics ----------------------------------------------------------------
@@ -549,7 +527,8 @@ float Loop::model_reward(const Image& frame) {
 EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show_progress, bool learned_return) {
   FrameReward reward;
   if (learned_return && learned()) reward = [this](const Image& f) { return model_reward(f); };
-  EvalResult r = evaluate_policy(*eval_env_, *agent_, settings_.seed, episodes, reward, record_dir, show_progress);
+  const Policy policy = [this](const float* obs, float* action) { agent_->act(obs, action, false); };
+  EvalResult r = evaluate_policy(*eval_env_, policy, settings_.seed, episodes, reward, record_dir, show_progress);
   r.checkpoint_step = step_;
   return r;
 }
@@ -593,7 +572,7 @@ std::vector<Column<EvalResult>> Loop::metrics_columns() const {
       {"eval_return_learned", [=](Eval e) { return num(learned() ? e.mean_learned_return : NAN); }},
       {"ratings", [=](Eval) { return count(f ? f->answers() : 0); }},
   };
-  // env-reward runs keep the rating scale's columns (zero counts), so every run's table reads alike.
+  // env-reward and none runs keep the rating scale's columns (zero counts), so every run's table reads alike.
   std::vector<std::string> classes = f ? f->class_names() : std::vector<std::string>{};
   for (int64_t k = 0; !f && k < settings_.num_ratings; ++k) classes.push_back("rated_" + std::to_string(k));
   for (size_t k = 0; k < classes.size(); ++k)

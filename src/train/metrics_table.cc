@@ -1,4 +1,4 @@
-#include "metrics_table.h"
+#include "erlvlm/train/metrics_table.h"
 
 #include <algorithm>
 #include <cmath>

@@ -157,4 +157,15 @@ void append_text(const fs::path& path, const std::string& text) {
   if (!o) throw Error("cannot write " + path.string() + " (disk full?)");
 }
 
+void check_resume_config(const Config& saved, const Config& asked, const std::function<bool(const std::string&)>& may_change,
+                         const std::filesystem::path& run_dir, const std::string& allowed) {
+  for (const auto& k : asked.schema().keys()) {
+    if (may_change(k.key) || !saved.schema().find(k.key)) continue;
+    const std::string a = saved.value_text(k.key), b = asked.value_text(k.key);
+    if (a != b)
+      throw Error("cannot resume " + run_dir.string() + ": it was made with " + k.key + "=" + a + ", this asks " + k.key +
+                  "=" + b + " (" + allowed + ")");
+  }
+}
+
 }  // namespace erlvlm::train

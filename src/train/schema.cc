@@ -16,9 +16,10 @@ ConfigSchema train_config_schema() {
   s.merge(env::env_config_schema()).merge(teacher::teacher_config_schema()).merge(reward::reward_config_schema());
   s.add_string("method", "erl-vlm",
                "erl-vlm (MAE + stratified + class weights) | rbrl (CE, uniform batches) | rl-vlm-f "
-               "(preferences) | env-reward (the task's reward, no teacher); explicit reward_loss, "
-               "batch_stratify, weighting_loss override the method's choice",
-               {"erl-vlm", "rbrl", "rl-vlm-f", "env-reward"})
+               "(preferences) | env-reward (the task's reward, no teacher) | none (the no-feedback control: "
+               "PEBBLE's unsupervised phase, then SAC on zero reward; no teacher, no reward model); "
+               "explicit reward_loss, batch_stratify, weighting_loss override the method's choice",
+               {"erl-vlm", "rbrl", "rl-vlm-f", "env-reward", "none"})
       .add_int("num_train_steps", 1000000, "env steps of the whole run")
       .add_int("num_seed_steps", 1000, "uniformly random actions at the start")
       .add_int("num_unsup_steps", 9000, "PEBBLE unsupervised steps (state-entropy reward) after the seed steps")
@@ -100,6 +101,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   Config c = Config::resolve(train_config_schema(), yaml_files, map_overrides(overrides));
   c.set("task", env::canonical_task_name(c.get_string("task")), "task");
   const std::string& method = c.get_string("method");
+  const bool rated = method != "env-reward" && method != "none";  // a teacher and a reward model
   if (method == "rbrl") {
     if (!c.is_set("reward_loss")) c.set("reward_loss", "ce", "method=rbrl");
     if (!c.is_set("batch_stratify")) c.set("batch_stratify", "false", "method=rbrl");
@@ -124,16 +126,16 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   if (c.get_int("segment") > c.get_int("max_episode_steps"))
     throw Error("segment (" + std::to_string(c.get_int("segment")) + ") is longer than an episode (max_episode_steps=" +
                 std::to_string(c.get_int("max_episode_steps")) + ")");
-  if (method != "env-reward" && c.get_string("reward_net") != "cnn")
+  if (rated && c.get_string("reward_net") != "cnn")
     throw Error("reward_net=" + c.get_string("reward_net") + ": erlvlm train learns from images (reward_net=cnn)");
   // The prompts embed the description as an instruction ("performing the task {task}. ...",
   // RL-VLM-F's "The goal is to {task}."): a sentence of its own reads "The goal is to The drawer
   // is opened.".
   const std::string& description = c.get_string("task_description");
-  if (method != "env-reward" && !description.empty() && description.back() == '.')
+  if (rated && !description.empty() && description.back() == '.')
     throw Error("task_description \"" + description + "\" is a sentence: the prompts embed it as an instruction "
                 "(\"the task {task}\", \"The goal is to {task}\"), e.g. \"open the drawer\"; drop the final period");
-  if (method != "env-reward" && c.get_int("image_size") < 47)
+  if (rated && c.get_int("image_size") < 47)
     throw Error("image_size must be >= 47 for the reward CNN, got " + std::to_string(c.get_int("image_size")));
   // Batches are drawn with replacement, so a short run's small buffer is fine; past this bound a
   // batch's tensors alone would fill memory.
@@ -152,7 +154,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   teacher::resolve_labels(c);  // labels agree with num_ratings
   // The fit's and the synthetic teacher's settings now, not at the first rating session
   // thousands of steps in (and not after the run directory exists).
-  if (method != "env-reward") {
+  if (rated) {
     reward::fit_settings_from(c);
     reward::net_spec_from(c);
     if (c.get_string("teacher.kind") == "synthetic") teacher::make_teacher(c);

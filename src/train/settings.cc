@@ -11,6 +11,7 @@ Method method_from(const std::string& name) {
   if (name == "env-reward") return Method::EnvReward;
   if (name == "rbrl") return Method::Rbrl;
   if (name == "erl-vlm") return Method::ErlVlm;
+  if (name == "none") return Method::None;
   throw Error("internal: method " + name + " passed the schema");
 }
 
@@ -83,10 +84,6 @@ LoopSettings loop_settings_from(const Config& c) {
   s.sac.init_temperature = c.get_double("sac.init_temperature");
   s.sac.gradients = c.get_string("sac.gradients") == "autograd" ? rl::SacGradientsKind::Autograd : rl::SacGradientsKind::Derived;
   return s;
-}
-
-double episode_progress(double progress, double start, double goal) {
-  return goal != start ? std::clamp((progress - start) / (goal - start), 0.0, 1.0) : 0.0;
 }
 
 }  // namespace erlvlm::train

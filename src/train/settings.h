@@ -10,7 +10,8 @@
 
 namespace erlvlm::train {
 
-enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward };
+// None: the no-feedback control (PEBBLE's unsupervised phase, then SAC on zero reward).
+enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward, None };
 Method method_from(const std::string& name);
 
 // The run's random streams, each from its own seed derived from the run's `seed`. The numbers
@@ -33,7 +34,7 @@ struct Schedule {
 
   int64_t first_feedback_step() const { return num_seed_steps + num_unsup_steps; }
   // The first session comes at first_feedback_step() for every method (env-reward relabels
-  // there); later ones only for a learned reward with budget left.
+  // there, none only resets the critic); later ones only for a learned reward with budget left.
   bool is_feedback_step(int64_t step, bool learned_reward, int64_t queries_spent) const;
   // This session's queries: reward_batch, or what is left of max_feedback.
   int64_t queries_to_ask(int64_t queries_spent) const;
@@ -57,14 +58,12 @@ struct LoopSettings {
   bool show_progress = true;
   rl::SacSettings sac;
 
-  bool learned_reward() const { return method != Method::EnvReward; }
+  bool learned_reward() const { return method != Method::EnvReward && method != Method::None; }
+  // The buffer's reward without a learned one: the task's (env-reward) or 0 (none).
+  bool task_reward() const { return method == Method::EnvReward; }
   bool preferences() const { return method == Method::RlVlmF; }
 };
 
 LoopSettings loop_settings_from(const Config& config);
-
-// Ground-truth progress of a step, rescaled to [0, 1] between the episode's start value and
-// progress_goal (the synthetic teacher's and the plots' scale).
-double episode_progress(double progress, double start, double goal);
 
 }  // namespace erlvlm::train

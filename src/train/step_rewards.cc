@@ -39,7 +39,8 @@ float StepRewards::model_reward(const uint8_t* chw) const {
 void StepRewards::relabel(rl::ReplayBuffer& buffer, StepStore& store) {
   const int64_t batch = settings_.reward_infer_batch;
   if (!ensemble_) {
-    buffer.relabel([&](const torch::Tensor& slots) { return store.true_rewards(slots); }, batch);
+    // method=none: every reward is 0 from the start, nothing to relabel.
+    if (settings_.task_reward()) buffer.relabel([&](const torch::Tensor& slots) { return store.true_rewards(slots); }, batch);
     return;
   }
   buffer.relabel([&](const torch::Tensor& slots) { return ensemble_->mean_rewards(store.frames(slots), batch); }, batch);

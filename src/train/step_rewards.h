@@ -1,12 +1,12 @@
 #pragma once
-// The rewards the replay buffer's transitions carry: the task's own (env-reward) or the learned
-// reward of each step's frame. New steps' frames wait in a batch (the buffer holds their
+// The rewards the replay buffer's transitions carry: the task's own (env-reward), 0 (none) or the
+// learned reward of each step's frame. New steps' frames wait in a batch (the buffer holds their
 // transitions pending, unsampled) and are rewarded together; after each fit the whole buffer is
 // relabelled. With reward_normalize the learned reward is standardised over the buffer at each
 // relabelling and new steps get the same affine map.
 #include <torch/torch.h>
 
-#include "checkpoint_state.h"
+#include "erlvlm/train/checkpoint_state.h"
 #include "erlvlm/reward/ensemble.h"
 #include "erlvlm/rl/replay_buffer.h"
 #include "settings.h"
@@ -16,7 +16,7 @@ namespace erlvlm::train {
 
 class StepRewards {
  public:
-  // `ensemble` is null for env-reward.
+  // `ensemble` is null for env-reward and none.
   StepRewards(const LoopSettings& settings, int64_t capacity, reward::RewardEnsemble* ensemble);
 
   // Where the next step's frame goes (CHW uint8), until reward_pending() rewards it.

@@ -12,12 +12,12 @@
 
 #include "../common/error_of.h"
 #include "../common/scratch_dir.h"
-#include "checkpoint_state.h"
+#include "erlvlm/train/checkpoint_state.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/train/train.h"
 #include "feedback.h"
-#include "metrics_table.h"
+#include "erlvlm/train/metrics_table.h"
 #include "settings.h"
 #include "step_store.h"
 

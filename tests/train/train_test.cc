@@ -66,6 +66,14 @@ std::vector<std::string> split(const std::string& s) {
   return out;
 }
 
+// A CSV cell by column name: line `row` of `rows` (0 is the header); "missing" without the column.
+std::string cell_of(const std::vector<std::string>& rows, size_t row, const std::string& name) {
+  const auto header = split(rows.at(0));
+  const auto cells = split(rows.at(row) + ",");  // a trailing empty cell survives the split
+  const size_t at = std::find(header.begin(), header.end(), name) - header.begin();
+  return at < header.size() && at < cells.size() ? cells[at] : "missing";
+}
+
 // metrics.csv (or sessions.csv) without the wall-clock columns (wall_s, steps_per_s and the
 // phase seconds).
 std::vector<std::string> metrics_without_time(const fs::path& dir, const std::string& file = "metrics.csv") {
@@ -121,7 +129,7 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
   const long queries = std::stol(col("queries_spent"));
   const long ratings = std::stol(col("ratings"));
   EXPECT_LE(queries, 24);
-  if (method == "env-reward") {
+  if (method == "env-reward" || method == "none") {
     EXPECT_EQ(queries, 0);
     EXPECT_EQ(ratings, 0);
     EXPECT_FALSE(fs::exists(dir / "sessions.csv"));
@@ -234,7 +242,7 @@ TEST(Report, GroupsRunsByTaskAndMethod) {
   EXPECT_EQ(b.size(), 7u);  // no step reached 0.8: the last cell is empty
 }
 
-INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward"),
+INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward", "none"),
                          [](const auto& info) {
                            std::string n = info.param;
                            for (auto& c : n)
@@ -686,6 +694,66 @@ TEST(Presets, AreTheAuthors) {
   }
 }
 
+// The README's first command runs this preset beside its method=none control.
+std::string first_command_preset() { return std::string(ERLVLM_SOURCE_DIR) + "/configs/drawer-open-quick.yaml"; }
+
+// A cell of metrics.csv's last row.
+std::string last_metric(const fs::path& dir, const std::string& name) {
+  const auto rows = lines_of(dir / "metrics.csv");
+  return cell_of(rows, rows.size() - 1, name);
+}
+
+// The first command shows learning from ratings only if its policy fails before any rating:
+// the preset's first evaluation comes before the first session and does not succeed.
+TEST(FirstCommand, PresetFailsBeforeItsFirstRating) {
+  const Config c = resolve_train_config({first_command_preset()}, {"progress=false", "eval_learned_return=false"});
+  const int64_t first_eval = c.get_int("eval_frequency");
+  ASSERT_LT(first_eval, c.get_int("num_seed_steps") + c.get_int("num_unsup_steps"));
+  fs::path dir = scratch("first-command-first-eval");
+  TrainOptions o;
+  o.run_dir = dir.string();
+  o.show_progress = false;
+  o.stop_after_step = first_eval;
+  run_training(c, o);
+  ASSERT_EQ(last_metric(dir, "step"), std::to_string(first_eval));
+  EXPECT_EQ(last_metric(dir, "ratings"), "0");
+  EXPECT_LE(std::stod(last_metric(dir, "eval_success")), 0.2);
+}
+
+double pearson(const std::vector<double>& a, const std::vector<double>& b) {
+  const double n = static_cast<double>(a.size());
+  double ma = 0, mb = 0, ab = 0, aa = 0, bb = 0;
+  for (size_t i = 0; i < a.size(); ++i) ma += a[i] / n, mb += b[i] / n;
+  for (size_t i = 0; i < a.size(); ++i)
+    ab += (a[i] - ma) * (b[i] - mb), aa += (a[i] - ma) * (a[i] - ma), bb += (b[i] - mb) * (b[i] - mb);
+  return ab / std::sqrt(aa * bb);
+}
+
+// After the first session's fit (the preset's first ratings), the learned reward along the
+// expert episode (expert_reward.csv, what `erlvlm report` draws) already rises with progress.
+TEST(FirstCommand, LearnedRewardRisesWithProgressAfterTheFirstRatings) {
+  std::vector<std::string> overrides = {"progress=false", "eval_learned_return=false", "num_eval_episodes=1"};
+  const Config preset = resolve_train_config({first_command_preset()}, overrides);
+  // One step past the first session: its ratings and fit, then the expert episode is written.
+  overrides.push_back("num_train_steps=" +
+                      std::to_string(preset.get_int("num_seed_steps") + preset.get_int("num_unsup_steps") + 1));
+  fs::path dir = scratch("first-command-expert");
+  TrainOptions o;
+  o.run_dir = dir.string();
+  o.show_progress = false;
+  run_training(resolve_train_config({first_command_preset()}, overrides), o);
+  EXPECT_EQ(last_metric(dir, "ratings"), std::to_string(preset.get_int("reward_batch")));
+  const auto rows = lines_of(dir / "expert_reward.csv");
+  ASSERT_GT(rows.size(), 10u);
+  std::vector<double> progress, reward;
+  for (size_t i = 1; i < rows.size(); ++i) {
+    progress.push_back(std::stod(cell_of(rows, i, "progress")));
+    reward.push_back(std::stod(cell_of(rows, i, "learned_reward")));
+  }
+  EXPECT_GT(*std::max_element(progress.begin(), progress.end()), 0.9);  // the expert finishes the task
+  EXPECT_GT(pearson(progress, reward), 0.5);
+}
+
 // A run directory is the run's alone: a folder holding anything else is refused whole, values
 // that cannot run are refused before a folder exists, and a run stopped before its first
 // checkpoint may be resumed with a corrected value (nothing of it had counted yet).
@@ -796,13 +864,7 @@ TEST(Train, MetricsShowTheSacUpdatesOfEachRow) {
   train(dir, tiny({"method=env-reward", "num_seed_steps=100", "num_train_steps=300"}));
   auto rows = lines_of(dir / "metrics.csv");
   ASSERT_EQ(rows.size(), 4u);
-  const auto header = split(rows[0]);
-  auto cell = [&](size_t row, const std::string& name) {
-    auto cells = split(rows[row] + ",");  // a trailing empty cell survives the split
-    const auto at = std::find(header.begin(), header.end(), name) - header.begin();
-    EXPECT_LT(static_cast<size_t>(at), header.size()) << name;
-    return static_cast<size_t>(at) < cells.size() ? cells[at] : "missing";
-  };
+  auto cell = [&](size_t row, const std::string& name) { return cell_of(rows, row, name); };
   EXPECT_EQ(cell(1, "sac_updates"), "0");
   for (const char* c : {"critic_loss", "actor_loss", "actor_entropy", "batch_reward"}) EXPECT_EQ(cell(1, c), "") << c;
   EXPECT_EQ(std::stod(cell(1, "alpha")), 0.1);  // the initial temperature, untouched
@@ -820,6 +882,42 @@ TEST(Train, MetricsShowTheSacUpdatesOfEachRow) {
   EXPECT_GE(std::stod(cell(3, "batch_reward")), 0.0);
   EXPECT_LE(std::stod(cell(3, "batch_reward")), 10.0);
   EXPECT_GT(std::stod(cell(2, "batch_reward")), 0.0);
+}
+
+// method=none, the control beside a rated run: PEBBLE's unsupervised phase, then SAC on zero
+// reward. A VLM teacher is configured but never asked, and every batch after PEBBLE carries
+// reward 0; the report draws it as a method of its own beside an erl-vlm run.
+TEST(Train, NoFeedbackRunAsksNoTeacherAndLearnsFromZeroReward) {
+  fs::path dir = scratch("method-none"), rated = scratch("method-none-rated");
+  FakeVlm server(content_answers());
+  auto o = vlm(server.url());
+  o.push_back("method=none");
+  auto r = train(dir, o);
+  EXPECT_EQ(server.count(), 0);
+  EXPECT_EQ(r.queries_spent, 0);
+  EXPECT_EQ(r.ratings, 0);
+  EXPECT_FALSE(fs::exists(dir / "sessions.csv"));
+  EXPECT_FALSE(fs::exists(dir / "answers"));
+  EXPECT_TRUE(lines_of(dir / "ratings.jsonl").empty());
+  EXPECT_EQ(nlohmann::json::parse(read_file((dir / "run.json").string()))["method"], "none");
+  const auto rows = lines_of(dir / "metrics.csv");
+  ASSERT_EQ(rows.size(), 4u);
+  auto cell = [&](size_t row, const std::string& name) { return cell_of(rows, row, name); };
+  // Row 1 (steps 61-99) holds PEBBLE's updates on the state entropy (positive); row 3 (201-300)
+  // only SAC's after PEBBLE, on the buffer's rewards.
+  EXPECT_GT(std::stod(cell(1, "batch_reward")), 0.0);
+  EXPECT_EQ(cell(3, "sac_updates"), "100");
+  EXPECT_EQ(std::stod(cell(3, "batch_reward")), 0.0);
+  for (const char* c : {"rated_0", "rated_1", "rated_2", "queries_spent", "sessions"}) EXPECT_EQ(cell(3, c), "0") << c;
+  EXPECT_TRUE(std::isfinite(std::stod(cell(3, "eval_return_true"))));  // evaluation still reads the task's reward
+
+  train(rated, tiny());
+  write_report({rated.string(), dir.string()}, (dir / "report").string());
+  const auto summary = lines_of(dir / "report" / "summary.csv");
+  ASSERT_EQ(summary.size(), 3u);
+  EXPECT_EQ(split(summary[1])[0], "sweep-into erl-vlm");
+  EXPECT_EQ(split(summary[2])[0], "sweep-into none");
+  EXPECT_TRUE(fs::exists(dir / "report" / "success_rate.png"));
 }
 
 // reset_critic_each_session: the later sessions (at 180 and 240 of sessions at 120, 180, 240)

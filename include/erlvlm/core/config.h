@@ -92,6 +92,8 @@ class Config {
   const std::vector<double>& get_double_list(const std::string& key) const;
   // True when the key was set by a file or an override, not left at its default.
   bool is_set(const std::string& key) const;
+  // The value as one line of text (lists comma-separated), for messages and comparisons.
+  std::string value_text(const std::string& key) const;
 
   // The resolved configuration as nested YAML; reading it back gives an equal Config.
   std::string to_yaml() const;

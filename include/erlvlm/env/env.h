@@ -75,6 +75,11 @@ std::vector<std::string> task_names();
 // Accepts the canonical name or the same with "-v2"; throws Error naming the unknown task.
 std::string canonical_task_name(const std::string& name);
 
+// StepInfo::progress of a finished task (the presets' progress_goal), and progress rescaled to
+// [0, 1] between an episode's start value and that goal: the synthetic teacher's and the plots' scale.
+double task_progress_goal(const std::string& task);
+double episode_progress(double progress, double start, double goal);
+
 // Keys: task, init, assets, image_size, render_quality, max_episode_steps, camera.
 ConfigSchema env_config_schema();
 std::unique_ptr<Env> make_env(const Config& config);

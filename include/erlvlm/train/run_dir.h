@@ -8,6 +8,8 @@
 #include <functional>
 #include <string>
 
+#include "erlvlm/core/config.h"
+
 namespace erlvlm::train {
 
 class RunDir {
@@ -66,6 +68,12 @@ class RunDir {
 // The run's line files on resume: keep the first `keep_lines` lines of `path` (appending the
 // rest to `overflow` when given); give a CSV written by an earlier version (whose columns are
 // the first of `header`'s) the new header and empty cells for the added columns.
+// A resume goes on with the run's own settings: throws Error naming the run and the first key whose
+// value differs between the saved and the asked config, unless `may_change(key)`; `allowed`
+// says in words which keys may change.
+void check_resume_config(const Config& saved, const Config& asked, const std::function<bool(const std::string&)>& may_change,
+                         const std::filesystem::path& run_dir, const std::string& allowed);
+
 void truncate_lines(const std::filesystem::path& path, int64_t keep_lines, const std::filesystem::path& overflow);
 void upgrade_csv_header(const std::filesystem::path& path, const std::string& header);
 void append_text(const std::filesystem::path& path, const std::string& text);

@@ -9,7 +9,7 @@
 // reward_batch segments until max_feedback queries are spent, each followed by a fit and a
 // relabelling; one SAC update per env step. Policy learning is state-based; the reward model
 // sees the frame after each step (image_size pixels), or for method=env-reward the task's
-// own reward is used and no teacher is asked.
+// own reward (method=none: 0) is used and no teacher is asked.
 //
 // A run directory holds config.yaml (resolved), metrics.csv, ratings.jsonl + images/ (a rating
 // dataset in the foundation's format; preferences.jsonl for rl-vlm-f), answers/ (the teacher's
