@@ -33,8 +33,8 @@ find_package(Torch REQUIRED)
 include_directories(${CMAKE_SOURCE_DIR}/include)
 
 # Modules, in dependency order (each may use only the ones before it):
-# core <- env, teacher, reward <- rl <- train <- apps.
-foreach(module core compute env teacher reward rl train)
+# core <- compute, env, teacher, data <- reward, rl <- train <- offline <- apps.
+foreach(module core compute env teacher data reward rl train offline)
   add_subdirectory(src/${module})
 endforeach()
 

@@ -1,12 +1,15 @@
-// erlvlm env list | rollout | render: the MetaWorld environments from the command line.
+// erlvlm env list | rollout | render | collect: the MetaWorld environments from the command line.
 #include <cstdio>
+#include <filesystem>
 #include <memory>
 
 #include "commands.h"
 #include "erlvlm/core/config.h"
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/progress.h"
 #include "erlvlm/env/env.h"
 #include "erlvlm/env/rollout.h"
+#include "erlvlm/offline/collect.h"
 
 namespace erlvlm::cli {
 namespace {
@@ -23,11 +26,12 @@ struct EnvArgs {
     command->add_option("overrides", overrides, "env key=value overrides:\n" + env::env_config_schema().describe());
   }
 
-  std::unique_ptr<env::Env> make() const {
+  Config config() const {
     std::vector<std::string> all = overrides;
     all.insert(all.begin(), "task=" + task);
-    return env::make_env(Config::resolve(env::env_config_schema(), config_files, all));
+    return Config::resolve(env::env_config_schema(), config_files, all);
   }
+  std::unique_ptr<env::Env> make() const { return env::make_env(config()); }
 };
 
 void register_list(CLI::App& env_app) {
@@ -83,14 +87,57 @@ void register_render(CLI::App& env_app) {
   });
 }
 
+void register_collect(CLI::App& env_app) {
+  auto args = std::make_shared<EnvArgs>();
+  auto settings = std::make_shared<offline::CollectSettings>();
+  auto out = std::make_shared<std::string>();
+  CLI::App* collect = env_app.add_subcommand(
+      "collect", "write imperfect demonstrations (noisy expert, pauses, partial and failed episodes) to robomimic HDF5");
+  args->add_to(collect);
+  collect->add_option("--out", *out, "HDF5 file to write (its folder must exist)")->required();
+  collect->add_option("--episodes", settings->episodes, "number of demonstrations")->capture_default_str();
+  collect->add_option("--policy", settings->policy, "expert (the mix of kinds) or random")->capture_default_str();
+  collect->add_option("--noise", settings->noise, "sigma of the Gaussian action noise")->capture_default_str();
+  collect->add_option("--partial", settings->partial_fraction, "fraction of partial episodes (the expert stops partway)")
+      ->capture_default_str();
+  collect->add_option("--failed", settings->failed_fraction, "fraction of failed episodes (random or heavily noised)")
+      ->capture_default_str();
+  collect->add_option("--failed-noise", settings->failed_noise, "sigma of a failed episode's noised expert")
+      ->capture_default_str();
+  collect->add_option("--pause-probability", settings->pause_probability, "chance per step that the operator holds still")
+      ->capture_default_str();
+  collect->add_option("--pause-max-steps", settings->pause_max_steps, "longest pause in steps")->capture_default_str();
+  collect->add_option("--steps-after-success", settings->steps_after_success, "steps recorded after the first success")
+      ->capture_default_str();
+  collect->add_option("--seed", settings->seed, "seed of everything (episode i's start, noise, kinds)")->capture_default_str();
+  collect->footer("init defaults to random here, so that demonstrations start in different states.\n");
+  collect->callback([args, settings, out] {
+    Config config = args->config();
+    if (!config.is_set("init")) config.set("init", "random", "env collect default");
+    offline::check_settings(*settings);
+    Progress bar("collect", settings->episodes);
+    int steps = 0;
+    const data::Dataset dataset = offline::collect_to_file(config, *settings, *out, [&](int done, const data::Demo& d) {
+      steps += static_cast<int>(d.steps());
+      bar.update(done, std::to_string(steps) + " steps");
+    });
+    bar.finish();
+    std::error_code ec;
+    const auto bytes = std::filesystem::file_size(*out, ec);
+    std::printf("%s\nwrote %s (%.1f MB)\n", offline::summarize(dataset).describe().c_str(), out->c_str(),
+                ec ? 0.0 : bytes / 1e6);
+  });
+}
+
 }  // namespace
 
 void register_env_commands(CLI::App& app) {
-  CLI::App* env_app = app.add_subcommand("env", "MetaWorld environments: list, rollout, render");
+  CLI::App* env_app = app.add_subcommand("env", "MetaWorld environments: list, rollout, render, collect");
   env_app->require_subcommand(1);
   register_list(*env_app);
   register_rollout(*env_app);
   register_render(*env_app);
+  register_collect(*env_app);
 }
 
 }  // namespace erlvlm::cli

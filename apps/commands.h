@@ -9,5 +9,6 @@ void register_reward_commands(CLI::App& app);  // cmd_reward.cc: reward fit / re
 void register_env_commands(CLI::App& app);     // cmd_env.cc: env list / rollout / render
 void register_teacher_commands(CLI::App& app);  // cmd_teacher.cc: rate / consistency / export-ratings
 void register_train_commands(CLI::App& app);    // cmd_train.cc: train / eval / report
+void register_offline_commands(CLI::App& app);  // cmd_offline.cc: offline rate / relabel / train
 
 }  // namespace erlvlm::cli

@@ -28,7 +28,7 @@ set(ERLVLM_PYTHON_DIR ${CMAKE_BINARY_DIR}/python)
 pybind11_add_module(_erlvlm MODULE NO_EXTRAS
   src/module.cc src/env_binding.cc src/vec_env.cc src/reward_binding.cc src/teacher_binding.cc
   src/train_binding.cc)
-target_link_libraries(_erlvlm PRIVATE erlvlm_train erlvlm_reward erlvlm_env erlvlm_teacher erlvlm_core)
+target_link_libraries(_erlvlm PRIVATE erlvlm_offline erlvlm_train erlvlm_reward erlvlm_env erlvlm_teacher erlvlm_core)
 set_target_properties(_erlvlm PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${ERLVLM_PYTHON_DIR}/erlvlm)
 
 # The package's Python files, copied at configure time (an edit re-runs the configure step).

@@ -14,6 +14,7 @@ PACKAGES=(
   nlohmann-json3-dev libyaml-cpp-dev libcli11-dev libfmt-dev libspdlog-dev
   libstb-dev                                  # PNG/JPEG decode and encode
   libzstd-dev                                 # compressed frames in the replay store
+  libhdf5-dev python3-h5py                    # demonstration datasets (robomimic HDF5); h5py writes a test's fixture
   libgtest-dev libgmock-dev libbenchmark-dev  # tests and benchmarks
   gnuplot-nox                                 # report plots
   pybind11-dev python3-dev python3-numpy      # the Python module (import erlvlm), for /usr/bin/python3

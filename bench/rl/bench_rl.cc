@@ -1,10 +1,12 @@
 // SAC gradient updates per second at the paper's MetaWorld sizes (obs 39, action 4, 3 x 256,
-// batch 512), and PEBBLE's state-entropy update with 1,000 and 10,000 stored states.
+// batch 512), PEBBLE's state-entropy update with 1,000 and 10,000 stored states, and offline
+// IQL's and BC's updates at the paper's robot batch (256; 2 x 256 nets).
 // Arguments: OpenMP threads (oneDNN: the policies' sgemm) and OpenBLAS threads.
 #include <benchmark/benchmark.h>
 
 #include "erlvlm/compute/threads.h"
 #include "erlvlm/rl/dense.h"
+#include "erlvlm/rl/iql.h"
 #include "erlvlm/rl/sac.h"
 
 using namespace erlvlm::rl;
@@ -31,6 +33,21 @@ void BM_SacUpdate(benchmark::State& state) {
   int64_t step = 0;
   for (int i = 0; i < 5; ++i) agent.update(buf, ++step);
   for (auto _ : state) agent.update(buf, ++step);
+  state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+// Offline IQL (bench/reference/iql_reference.py restates it in PyTorch); BC: its policy step alone.
+void BM_IqlUpdate(benchmark::State& state, bool cloning) {
+  erlvlm::compute::set_compute_threads(static_cast<int>(state.range(0)), 1);
+  ReplayBuffer buf(100000, 39, 4);
+  fill(buf, 100000);
+  IqlAgent agent(39, 4, IqlSettings{}, 1);
+  const auto update = [&] {
+    const TransitionBatch& b = buf.sample(agent.settings().batch_size, agent.rng());
+    cloning ? agent.behaviour_cloning_update(b) : agent.update_on(b);
+  };
+  for (int i = 0; i < 5; ++i) update();
+  for (auto _ : state) update();
   state.counters["updates/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
 }
 
@@ -105,6 +122,8 @@ BENCHMARK_CAPTURE(BM_Gemm, onednn, true)->ArgName("threads")->Arg(1)->Arg(2)->Us
 // Arguments: torch (OpenMP) threads, [stored states,] OpenBLAS threads.
 BENCHMARK(BM_SacUpdate)->ArgNames({"omp", "blas"})->Args({1, 1})->Args({2, 1})->Args({1, 2})->Args({2, 2})
     ->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_IqlUpdate, iql, false)->ArgName("omp")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK_CAPTURE(BM_IqlUpdate, bc, true)->ArgName("omp")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_SacUpdateColdCaches)->ArgName("omp")->Arg(1)->Arg(2)->Unit(benchmark::kMillisecond)->UseRealTime();
 BENCHMARK(BM_StateEntropyUpdate)->ArgNames({"omp", "stored", "blas"})
     ->Args({1, 1000, 1})->Args({1, 10000, 1})->Args({1, 1000, 2})->Args({1, 10000, 2})->Args({2, 10000, 2})

@@ -16,10 +16,11 @@ from .envs import ErlvlmEnv, ErlvlmVectorEnv, GYM_IDS, make, make_vec, register_
 from .reward import LearnedReward, LearnedRewardVector, RewardModel
 from .teacher import Answer, Teacher
 from .training import read_metrics, train
+from . import offline
 
 task_names = _erlvlm.task_names
 
 register_gymnasium_ids()
 
 __all__ = ["Answer", "Error", "ErlvlmEnv", "ErlvlmVectorEnv", "GYM_IDS", "LearnedReward", "LearnedRewardVector",
-           "RewardModel", "Teacher", "make", "make_vec", "read_metrics", "task_names", "train"]
+           "RewardModel", "Teacher", "make", "make_vec", "offline", "read_metrics", "task_names", "train"]

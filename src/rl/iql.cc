@@ -118,6 +118,15 @@ IqlStats IqlAgent::update_on(const TransitionBatch& b) {
   return stats;
 }
 
+IqlStats IqlAgent::behaviour_cloning_update(const TransitionBatch& b) {
+  auto actor_loss = -log_prob(b.obs, b.action).mean();
+  step(*actor_opt_, actor_loss);
+  IqlStats stats;
+  stats.actor_loss = actor_loss.item<double>();
+  stats.mean_weight = 1;
+  return stats;
+}
+
 template <typename F>
 void IqlAgent::for_each_part(F&& f) {
   f("actor", *actor_);

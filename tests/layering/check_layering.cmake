@@ -1,5 +1,5 @@
 # The modules' dependency rule as a test: a module's sources and public headers include only
-# headers of the modules it may use (core <- compute, env, teacher <- reward, rl <- train).
+# headers of the modules it may use (core <- compute, env, teacher, data <- reward, rl <- train <- offline).
 # Run: cmake -DSOURCE_DIR=<repo> -P check_layering.cmake
 cmake_policy(SET CMP0057 NEW)
 set(allowed_core core)
@@ -8,10 +8,12 @@ set(allowed_env core env)
 set(allowed_teacher core teacher)
 set(allowed_reward core compute reward)
 set(allowed_rl core compute rl)
+set(allowed_data core data)
 set(allowed_train core compute env teacher reward rl train)
+set(allowed_offline core compute env teacher data reward rl train offline)
 
 set(problems "")
-foreach(module core compute env teacher reward rl train)
+foreach(module core compute env teacher data reward rl train offline)
   file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc"
                           "${SOURCE_DIR}/include/erlvlm/${module}/*.h")
   foreach(f ${files})

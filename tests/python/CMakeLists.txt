@@ -6,7 +6,7 @@ set(ERLVLM_PYTEST_ENV
   "PYTHONDONTWRITEBYTECODE=1"
   "ERLVLM_CLI=$<TARGET_FILE:erlvlm>"
   "ERLVLM_SOURCE_DIR=${CMAKE_SOURCE_DIR}")
-foreach(suite env vector reward train teacher)
+foreach(suite env vector reward train teacher offline)
   add_test(NAME python_${suite}
            COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider
                    ${CMAKE_CURRENT_SOURCE_DIR}/test_${suite}.py

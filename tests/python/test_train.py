@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 import erlvlm
-from erlvlm import _erlvlm
 
 TINY = dict(task="sweep-into", task_description="push the green cube into the hole", image_size=48,
             max_episode_steps=50, num_train_steps=300, num_seed_steps=60, num_unsup_steps=60, num_interact=60,
@@ -50,7 +49,6 @@ def test_missing_config_and_resume_without_run_are_value_errors(tmp_path):
         erlvlm.train(run_dir=tmp_path / "absent", resume=True)
 
 
-@pytest.mark.skipif(not _erlvlm.TRAIN_STOPS_ON_SIGNAL, reason="train.h has no TrainOptions::should_stop yet")
 def test_ctrl_c_stops_with_a_checkpoint_that_resumes(tmp_path):
     run = tmp_path / "run"
     # SIGINT once the first checkpoint (step 100) is written.

@@ -65,10 +65,9 @@ TEST(Iql, AdvantageWeightsPickTheBetterActionsBehaviourCloningAverages) {
   s.lr = 1e-3;
   s.expectile = 0.7;
   s.beta = 3;
-  IqlSettings bc = s;
-  bc.beta = 0;
-  IqlAgent iql(3, 2, s, 4), cloning(3, 2, bc, 4);
-  for (int i = 0; i < 400; ++i) iql.update(data), cloning.update(data);
+  IqlAgent iql(3, 2, s, 4), cloning(3, 2, s, 4);
+  for (int i = 0; i < 400; ++i)
+    iql.update(data), cloning.behaviour_cloning_update(data.sample(s.batch_size, cloning.rng()));
   EXPECT_GT(mean_action(iql), 0.5);
   EXPECT_LT(std::abs(mean_action(cloning)), 0.3);
   // V sits between the two returns, above their mean for tau > 0.5.

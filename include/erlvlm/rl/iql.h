@@ -46,6 +46,9 @@ class IqlAgent {
   // One step of each loss on a batch from `buffer` (uniform, with replacement).
   IqlStats update(ReplayBuffer& buffer);
   IqlStats update_on(const TransitionBatch& batch);
+  // Behaviour cloning with the same policy: maximise mean(log pi(a|s)), every weight 1 (the
+  // paper's BC baseline); V and Q are left alone.
+  IqlStats behaviour_cloning_update(const TransitionBatch& batch);
 
   // log pi(a|s) of the tanh-squashed Gaussian at the data's actions (clamped inside (-1, 1)).
   torch::Tensor log_prob(const torch::Tensor& obs, const torch::Tensor& action);

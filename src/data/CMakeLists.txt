@@ -1,0 +1,7 @@
+# Demonstration datasets (robomimic's HDF5 layout) through Debian's serial HDF5 C library.
+# pkg-config, like the other system libraries: FindHDF5's C probe needs the C language, which this
+# C++-only project does not enable.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HDF5 REQUIRED IMPORTED_TARGET hdf5)
+add_library(erlvlm_data STATIC hdf5_io.cc)
+target_link_libraries(erlvlm_data PUBLIC erlvlm_core PRIVATE PkgConfig::HDF5)
