@@ -30,9 +30,9 @@ find_package(CLI11 CONFIG REQUIRED)
 # Torch's CMake config adds -D_GLIBCXX_USE_CXX11_ABI and its include dirs.
 find_package(Torch REQUIRED)
 
-include_directories(${CMAKE_SOURCE_DIR}/include)
-
-# Modules, in dependency order (each may use only the ones before it):
+# Modules, in dependency order (each may use only the ones before it). Each module's public
+# headers are in src/<module>/include/erlvlm/<module>/ and reach only the targets that link it,
+# so an include of a module not linked fails to compile:
 # core <- compute, env, teacher, data <- reward, rl <- train <- offline <- apps.
 foreach(module core compute env teacher data reward rl train offline)
   add_subdirectory(src/${module})

@@ -17,6 +17,6 @@ foreach(module core compute env teacher data reward rl train offline)
   add_subdirectory(${module})
 endforeach()
 
-# The dependency rule between modules (src/<module>, include/erlvlm/<module>) as a test.
+# The dependency rule between modules (src/<module>, its public headers in src/<module>/include/erlvlm/<module>) as a test.
 add_test(NAME ModuleLayering
          COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -P ${CMAKE_SOURCE_DIR}/tests/layering/check_layering.cmake)

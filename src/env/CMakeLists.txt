@@ -14,6 +14,6 @@ add_library(erlvlm_env STATIC
   metaworld/sweep_into.cc
   rollout.cc
   render/renderer.cc)
-target_include_directories(erlvlm_env PUBLIC ${CMAKE_SOURCE_DIR}/include ${MUJOCO_INCLUDE_DIR}
+target_include_directories(erlvlm_env PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include ${MUJOCO_INCLUDE_DIR}
                                       PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(erlvlm_env PUBLIC erlvlm_core ${MUJOCO_LIBRARY} PRIVATE PkgConfig::EGL)

@@ -1,6 +1,8 @@
 # Offline RL from demonstrations: collect them in the simulator, rate their frames, relabel their
 # rewards with a learned model, and train IQL or BC on them.
 add_library(erlvlm_offline STATIC collect.cc rate.cc relabel.cc offline_train.cc)
+# Its public headers (erlvlm/offline/...); a library sees only the headers of what it links.
+target_include_directories(erlvlm_offline PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # The torch files reuse the rl module's precompiled torch header.
 set_source_files_properties(collect.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 target_precompile_headers(erlvlm_offline REUSE_FROM erlvlm_rl)

@@ -1,4 +1,6 @@
 add_library(erlvlm_rl STATIC dense.cc replay_buffer.cc sac.cc sac_gradients.cc sac_autograd.cc iql.cc state_entropy.cc vector_kernels.cc)
+# Its public headers (erlvlm/rl/...); a library sees only the headers of what it links.
+target_include_directories(erlvlm_rl PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/include)
 # oneDNN (libdnnl-dev): the same library libtorch loads, called directly for the policies' sgemm.
 find_path(DNNL_INCLUDE_DIR dnnl.h REQUIRED)
 find_library(DNNL_LIBRARY dnnl REQUIRED)

@@ -14,8 +14,8 @@ set(allowed_offline core compute env teacher data reward rl train offline)
 
 set(problems "")
 foreach(module core compute env teacher data reward rl train offline)
-  file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc"
-                          "${SOURCE_DIR}/include/erlvlm/${module}/*.h")
+  # Sources, private headers and public ones (src/<module>/include/erlvlm/<module>/).
+  file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc")
   foreach(f ${files})
     file(STRINGS "${f}" includes REGEX "^#include \"erlvlm/[a-z_]+/")
     foreach(line ${includes})
