@@ -61,7 +61,7 @@ run_lines() {
   done
 }
 mkdir -p "$OUT"
-run_lines | xargs -P "$JOBS" -I{} sh -c "\"$ERLVLM\" {}"
+run_lines | xargs -d '\n' -P "$JOBS" -I{} sh -c "\"$ERLVLM\" {}"
 
 for task in $TASKS; do
   "$ERLVLM" report "$OUT/$task"/runs/* --out "$OUT/$task/report" >/dev/null

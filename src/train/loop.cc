@@ -1,4 +1,4 @@
-// Algorithm 1 of the paper (include/erlvlm/train/train.h has the schedule): the env steps, SAC's
+// Algorithm 1 of the paper (erlvlm/train/train.h has the schedule): the env steps, SAC's
 // updates, and when the feedback sessions, fits and relabelling come. The parts live beside it:
 // feedback.h (sessions, the rating dataset, the fit), step_rewards.h (the buffer's rewards),
 // step_store.h (what is kept per step), evaluation.h, checkpoint_state.h, metrics_table.h.
@@ -490,6 +490,7 @@ void Loop::write_start_files(bool replace) {
            {"init", config_.get_string("init")},
            {"camera", config_.get_string("camera").empty() ? config_.get_string("task") + "-v2" : config_.get_string("camera")},
            {"method", config_.get_string("method")},
+           {"group", config_.get_string("report_group")},
            // The paper's images are of MetaWorld's meshes (assets=metaworld:DIR); the builtin
            // scenes are the project's own approximation of them.
            {"scene", config_.get_string("assets") == "builtin" ? "builtin (not the paper's scene)" : config_.get_string("assets")},

@@ -139,6 +139,9 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
   // summary.csv holds the numbers per group.
   {
     auto group_of = [](const Run& r) {
+      // A run may name its group (report_group): ablations of one method stay apart.
+      if (r.info.contains("group") && r.info["group"].is_string() && !r.info["group"].get<std::string>().empty())
+        return r.info["group"].get<std::string>();
       if (!r.info.contains("task") || !r.info.contains("method")) return r.name;
       return r.info["task"].get<std::string>() + " " + r.info["method"].get<std::string>();
     };
@@ -166,19 +169,25 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     };
     std::string summary =
         "group,runs,final_success_mean,final_success_sd,last3_success_mean,peak_mean_success,peak_step,"
-        "first_step_mean_ge_0.8\n";
+        "first_step_mean_ge_0.8,success_auc_mean,queries_spent_mean\n";
     std::vector<std::string> bands;
     for (size_t gi = 0; gi < groups.size(); ++gi) {
       const auto& rs = members[groups[gi]];
       std::map<double, std::vector<double>> by_step;
-      std::vector<double> finals, last3;
+      std::vector<double> finals, last3, areas, queries;
       for (const Run* r : rs) {
-        int sc = r->metrics.col("step"), ec = r->metrics.col("eval_success");
-        std::vector<double> evals;
+        int sc = r->metrics.col("step"), ec = r->metrics.col("eval_success"), qc = r->metrics.col("queries_spent");
+        std::vector<double> evals, steps;
         for (const auto& row : r->metrics.rows)
-          if (!std::isnan(row[ec])) by_step[row[sc]].push_back(row[ec]), evals.push_back(row[ec]);
+          if (!std::isnan(row[ec])) by_step[row[sc]].push_back(row[ec]), evals.push_back(row[ec]), steps.push_back(row[sc]);
         if (evals.empty()) continue;
         finals.push_back(evals.back());
+        // The area under the success curve over the evaluated steps, as a mean success rate.
+        double area = 0;
+        for (size_t i = 1; i < evals.size(); ++i) area += (steps[i] - steps[i - 1]) * (evals[i] + evals[i - 1]) / 2;
+        areas.push_back(steps.size() > 1 && steps.back() > steps.front() ? area / (steps.back() - steps.front()) : evals[0]);
+        if (qc >= 0 && !r->metrics.rows.empty() && !std::isnan(r->metrics.rows.back()[qc]))
+          queries.push_back(r->metrics.rows.back()[qc]);
         std::vector<double> tail(evals.end() - std::min<size_t>(3, evals.size()), evals.end());
         last3.push_back(mean_sd(tail).first);
       }
@@ -201,7 +210,8 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
       for (auto& c : name) if (c == ',') c = ';';
       summary += name + "," + std::to_string(rs.size()) + "," + num(fm) + "," + num(fsd) + "," +
                  num(mean_sd(last3).first) + "," + num(peak) + "," + num(peak_step) + "," +
-                 (std::isnan(first_good) ? std::string("") : num(first_good)) + "\n";
+                 (std::isnan(first_good) ? std::string("") : num(first_good)) + "," + num(mean_sd(areas).first) + "," +
+                 (queries.empty() ? std::string("") : num(mean_sd(queries).first)) + "\n";
     }
     write_file_atomic((out / "summary.csv").string(), summary);
     files.push_back((out / "summary.csv").string());

@@ -75,7 +75,8 @@ ConfigSchema train_config_schema() {
                   "(~2.6x faster, needs a CPU with AVX512-BF16, rewards within ~3e-3; fits stay fp32); or "
                   "auto: bf16 where the CPU has AVX512-BF16, else fp32 (the run records which)",
                   {"fp32", "bf16", "auto"})
-      .add_bool("progress", true, "live progress line on stderr");
+      .add_bool("progress", true, "live progress line on stderr")
+      .add_string("report_group", "", "the group erlvlm report draws this run in (default: its task and method)");
   return s;
 }
 

@@ -206,22 +206,27 @@ TEST_P(EndToEnd, WritesEveryFileAndConsistentMetrics) {
 // summarises each group's evaluations.
 TEST(Report, GroupsRunsByTaskAndMethod) {
   fs::path root = scratch("report-groups");
-  auto fake_run = [&](const std::string& name, const std::string& method, const std::vector<double>& success) {
+  auto fake_run = [&](const std::string& name, const std::string& method, const std::vector<double>& success,
+                      const std::string& group = "") {
     fs::create_directories(root / name);
-    std::string csv = "step,eval_success\n";
-    for (size_t i = 0; i < success.size(); ++i) csv += std::to_string((i + 1) * 1000) + "," + std::to_string(success[i]) + "\n";
+    std::string csv = "step,eval_success,queries_spent\n";
+    for (size_t i = 0; i < success.size(); ++i)
+      csv += std::to_string((i + 1) * 1000) + "," + std::to_string(success[i]) + "," + std::to_string((i + 1) * 10) + "\n";
     write_file_atomic((root / name / "metrics.csv").string(), csv);
-    write_file_atomic((root / name / "run.json").string(), "{\"task\": \"soccer\", \"method\": \"" + method + "\"}\n");
+    write_file_atomic((root / name / "run.json").string(), "{\"task\": \"soccer\", \"method\": \"" + method +
+                                                               "\", \"group\": \"" + group + "\"}\n");
     return (root / name).string();
   };
+  // c1 is an ablation of erl-vlm (report_group): a group of its own.
   auto files = write_report({fake_run("a1", "erl-vlm", {0.0, 0.6, 1.0, 1.0}), fake_run("a2", "erl-vlm", {0.2, 1.0, 1.0, 0.6}),
-                             fake_run("b1", "rbrl", {0.0, 0.0, 0.2, 0.4}), fake_run("b2", "rbrl", {0.0, 0.2, 0.2, 0.0})},
+                             fake_run("b1", "rbrl", {0.0, 0.0, 0.2, 0.4}), fake_run("b2", "rbrl", {0.0, 0.2, 0.2, 0.0}),
+                             fake_run("c1", "erl-vlm", {0.0, 0.0, 0.0, 1.0}, "soccer erl-vlm ce")},
                             (root / "report").string());
   EXPECT_TRUE(fs::exists(root / "report" / "success_rate.png"));
   // These runs name no scene; a run on the builtin scenes says it is not the paper's.
   EXPECT_EQ(read_file((root / "report" / "report.gp").string()).find("not the paper"), std::string::npos);
   auto summary = lines_of(root / "report" / "summary.csv");
-  ASSERT_EQ(summary.size(), 3u);
+  ASSERT_EQ(summary.size(), 4u);
   // erl-vlm: finals 1.0 and 0.6 (mean 0.8, sd 0.283); last three 0.867 and 0.867; the mean
   // curve (0.1, 0.8, 1.0, 0.8) peaks at 1.0 at step 3000 and first reaches 0.8 at step 2000.
   // rbrl's mean curve (0, 0.1, 0.2, 0.2) peaks at 0.2 (step 3000) and never reaches 0.8.
@@ -234,12 +239,20 @@ TEST(Report, GroupsRunsByTaskAndMethod) {
   EXPECT_NEAR(std::stod(a[5]), 1.0, 1e-9);
   EXPECT_EQ(a[6], "3000");
   EXPECT_EQ(a[7], "2000");
+  // The area under each curve as a mean success rate (trapezoids): 2.1 / 3 and 2.4 / 3; the
+  // queries spent at each run's end.
+  EXPECT_NEAR(std::stod(a[8]), 0.75, 1e-5);
+  EXPECT_EQ(a[9], "40");
   auto b = split(summary[2]);
   EXPECT_EQ(b[0], "soccer rbrl");
   EXPECT_NEAR(std::stod(b[2]), 0.2, 1e-9);
   EXPECT_NEAR(std::stod(b[5]), 0.2, 1e-9);
   EXPECT_EQ(b[6], "3000");
-  EXPECT_EQ(b.size(), 7u);  // no step reached 0.8: the last cell is empty
+  EXPECT_EQ(b[7], "");  // no step reached 0.8
+  EXPECT_NEAR(std::stod(b[8]), 0.4 / 3, 1e-5);
+  auto c = split(summary[3]);
+  EXPECT_EQ(c[0], "soccer erl-vlm ce");
+  EXPECT_EQ(c[1], "1");
 }
 
 INSTANTIATE_TEST_SUITE_P(Methods, EndToEnd, ::testing::Values("erl-vlm", "rbrl", "rl-vlm-f", "env-reward", "none"),
