@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstring>
 #include <fcntl.h>
@@ -221,9 +222,13 @@ struct ArrayInfo {
     return shape + " " + type;
   }
   bool numeric() const { return type_class == H5T_FLOAT || type_class == H5T_INTEGER; }
+  // The number of values, saturating at INT64_MAX (dims a hostile file declares may overflow).
   int64_t count() const {
     int64_t n = 1;
-    for (hsize_t d : dims) n *= static_cast<int64_t>(d);
+    for (hsize_t d : dims) {
+      if (d != 0 && static_cast<uint64_t>(n) > static_cast<uint64_t>(INT64_MAX) / d) return INT64_MAX;
+      n *= static_cast<int64_t>(d);
+    }
     return n;
   }
 };
@@ -295,6 +300,10 @@ ArrayInfo dataset_info(hid_t dataset) {
 template <class T>
 std::vector<T> read_all(const Location& at, const std::string& name, hid_t dataset, hid_t memory_type,
                         int64_t count) {
+  if (count > kMaxArrayBytes / static_cast<int64_t>(sizeof(T)))
+    fail(at.file, at.child(name),
+         "declares " + (count == INT64_MAX ? std::string("more than 2^63") : std::to_string(count)) +
+             " values, more than erlvlm reads (" + std::to_string(kMaxArrayBytes >> 30) + " GiB an array)");
   std::vector<T> values(static_cast<size_t>(count));
   if (count > 0 && H5Dread(dataset, memory_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()) < 0)
     fail(at.file, at.child(name), "cannot read: " + hdf5_reason());

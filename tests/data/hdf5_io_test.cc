@@ -252,7 +252,8 @@ INSTANTIATE_TEST_SUITE_P(
                       BadCase{"image_rank3", "/data/demo_3/obs/agentview_image", "got 4 x 6 x 8 uint8"},
                       BadCase{"nan_action", "/data/demo_3/actions", "NaN at row 2, column 5"},
                       BadCase{"inf_state", "/data/demo_3/states", "infinite value at row 0"},
-                      BadCase{"num_samples", "/data/demo_3", "num_samples is 5, but actions has 4 rows"}),
+                      BadCase{"num_samples", "/data/demo_3", "num_samples is 5, but actions has 4 rows"},
+                      BadCase{"huge_image", "/data/demo_3/obs/agentview_image", "more than erlvlm reads"}),
     [](const ::testing::TestParamInfo<BadCase>& info) { return std::string(info.param.file); });
 
 TEST(Hdf5, MissingOrNonHdf5FileIsOneLine) {

@@ -94,6 +94,10 @@ def write_bad(directory):
     make("nan_action", lambda g: replace(g, "actions", np.where(actions(3, 4) == 302.5, np.nan, actions(3, 4))))
     make("inf_state", lambda g: replace(g, "states", np.full((4, 5), np.inf)))
     make("num_samples", lambda g: g.attrs.__setitem__("num_samples", 5))
+    # A small file that declares 120 GB of frames (chunks are allocated only when written).
+    make("huge_image", lambda g: (g["obs"].__delitem__("agentview_image"),
+                                  g["obs"].create_dataset("agentview_image", shape=(4, 100000, 100000, 3),
+                                                          dtype=np.uint8, chunks=(1, 64, 64, 3))))
 
 
 def main():

@@ -66,6 +66,10 @@ inline constexpr const char* kSuccessKey = "success";    // per_step: 1 when the
 // "demo_<index>", the name robomimic gives demo number `index`.
 std::string demo_name(int64_t index);
 
+// The most bytes one array of a file may declare: a small hostile (or corrupt) file can declare
+// terabytes of unwritten chunks, which the reader refuses before allocating anything.
+constexpr int64_t kMaxArrayBytes = int64_t{8} << 30;
+
 struct Demo {
   std::string name;  // "demo_0": written in numeric order of its suffix
   int64_t action_dim = 0;
