@@ -23,17 +23,21 @@ namespace {
 // Frames [first, first + count) of `images` as uint8 [count, 3, S, S], resized (area average)
 // when the dataset's frames are not the model's size.
 void frames_chw(const data::ImageArray& images, int64_t first, int64_t count, int64_t size, torch::Tensor& out) {
-  out = torch::empty({count, 3, size, size}, torch::kUInt8);
+  if (!out.defined() || out.size(0) != count) out = torch::empty({count, 3, size, size}, torch::kUInt8);
   uint8_t* dst = out.data_ptr<uint8_t>();
   const int64_t plane = size * size, frame_bytes = static_cast<int64_t>(images.height) * images.width * 3;
-  Image img(images.width, images.height);
+  const bool same_size = images.width == size && images.height == size;
+  Image img, sized;
+  if (!same_size) img = Image(images.width, images.height);
   for (int64_t i = 0; i < count; ++i) {
-    std::copy_n(images.pixels.begin() + (first + i) * frame_bytes, frame_bytes, img.pixels.begin());
-    const Image sized = images.width == size && images.height == size
-                            ? img
-                            : resize_image(img, static_cast<int>(size), static_cast<int>(size));
+    const uint8_t* src = images.pixels.data() + (first + i) * frame_bytes;
+    if (!same_size) {
+      std::copy_n(src, frame_bytes, img.pixels.begin());
+      sized = resize_image(img, static_cast<int>(size), static_cast<int>(size));
+      src = sized.pixels.data();
+    }
     for (int64_t p = 0; p < plane; ++p)
-      for (int c = 0; c < 3; ++c) dst[(i * 3 + c) * plane + p] = sized.pixels[p * 3 + c];
+      for (int c = 0; c < 3; ++c) dst[(i * 3 + c) * plane + p] = src[p * 3 + c];
   }
 }
 
