@@ -53,6 +53,7 @@ rl::IqlSettings iql_settings_from(const Config& c) {
   s.max_weight = c.get_double("iql.max_weight");
   s.target_tau = c.get_double("iql.target_tau");
   s.batch_size = c.get_int("iql.batch_size");
+  s.discrete_gripper = c.get_bool("iql.discrete_gripper");
   return s;
 }
 
@@ -156,14 +157,22 @@ void OfflineRun::load_transitions(const data::Dataset& dataset) {
       transitions_->add(obs + t * obs_dim, d.actions.data() + t * act_dim, reward, next, last, last);
     }
   }
-  agent_ = std::make_unique<rl::IqlAgent>(obs_dim, act_dim, iql_settings_from(config_),
-                                          static_cast<uint64_t>(config_.get_int("seed")));
+  rl::IqlSettings iql = iql_settings_from(config_);
+  if (iql.discrete_gripper) {
+    if (act_dim < 2) throw Error(path + ": iql.discrete_gripper needs >= 2 action dimensions, the actions have " +
+                                 std::to_string(act_dim));
+    // Counted over the whole dataset, as the paper weighs its gripper labels.
+    iql.gripper_class_weights = rl::inverse_frequency_weights(
+        rl::gripper_labels(transitions_->all_actions().slice(0, 0, transitions_->size())), 2);
+  }
+  agent_ = std::make_unique<rl::IqlAgent>(obs_dim, act_dim, iql, static_cast<uint64_t>(config_.get_int("seed")));
   data_info_ = {{"path", path},
                 {"demos", dataset.demos.size()},
                 {"steps", dataset.total_steps()},
                 {"reward_sum", reward_sum},
                 {"obs_dim", obs_dim},
                 {"action_dim", act_dim}};
+  if (iql.discrete_gripper) data_info_["gripper_class_weights"] = iql.gripper_class_weights;
 }
 
 void OfflineRun::make_eval_env(const data::Dataset& dataset) {
@@ -358,7 +367,11 @@ ConfigSchema offline_train_config_schema() {
       .add_double("iql.beta", 3.0, "inverse temperature of the advantage weights")
       .add_double("iql.max_weight", 100.0, "advantage weights are clipped to [0, max_weight]")
       .add_double("iql.target_tau", 0.005, "Polyak rate of the target critics")
-      .add_int("iql.batch_size", 256, "transitions per update");
+      .add_int("iql.batch_size", 256, "transitions per update")
+      .add_bool("iql.discrete_gripper", false,
+                "the last action dimension as a discrete gripper (open a <= 0, close a > 0) with a "
+                "classifier head, its loss weighted by inverse class frequency over the dataset (the "
+                "paper's robot gripper); for IQL and BC alike");
   return s;
 }
 

@@ -33,14 +33,15 @@ constexpr int64_t kSteps = 10;
 // A corridor: the state is (x, 1). A good demo steps right from x = 0 and succeeds at its last
 // step; a bad one steps left and fails. Both start at x = 0 with opposite actions there, so only
 // the reward tells which action is better. Frames show x as a grey level.
-data::Dataset corridor(int good, int bad, int image_size = 16) {
+// With `gripper` a second action dimension closes (+1) in the good demos and opens (-1) in the bad.
+data::Dataset corridor(int good, int bad, int image_size = 16, bool gripper = false) {
   data::Dataset ds;
   for (int i = 0; i < good + bad; ++i) {
     const bool ok = i % 2 == 0 ? i / 2 < good : i / 2 >= bad;  // interleaved
     const float dir = ok ? 1.0f : -1.0f;
     data::Demo d;
     d.name = "demo_" + std::to_string(i);
-    d.action_dim = 1;
+    d.action_dim = gripper ? 2 : 1;
     data::FloatArray state, progress, success;
     state.dim = 2;
     data::ImageArray frames;
@@ -49,6 +50,7 @@ data::Dataset corridor(int good, int bad, int image_size = 16) {
       const float x = dir * 0.1f * static_cast<float>(t);
       state.values.insert(state.values.end(), {x, 1.0f});
       d.actions.push_back(dir * 0.8f);
+      if (gripper) d.actions.push_back(ok ? 1.0f : -1.0f);
       d.rewards.push_back(0);
       d.dones.push_back(t == kSteps - 1);
       progress.values.push_back(ok ? static_cast<float>(t) / (kSteps - 1) : 0.0f);
@@ -138,6 +140,26 @@ TEST(OfflineTrain, IqlTakesTheSuccessfulDemosActionWhereBcAverages) {
   EXPECT_EQ(read_json_file(dir + "/bc/run.json")["method"], "bc");
   EXPECT_FALSE(std::isnan(train::last_number_in_column(dir + "/iql/metrics.csv", "critic_loss")));
   EXPECT_TRUE(std::isnan(train::last_number_in_column(dir + "/bc/metrics.csv", "critic_loss")));
+}
+
+TEST(OfflineTrain, ADiscreteGripperIsWeightedByItsClassFrequencyInTheDataset) {
+  torch::set_num_threads(1);
+  const std::string dir = scratch_dir("offline_gripper");
+  const std::string data = (fs::path(dir) / "gripper.hdf5").string();
+  data::write_hdf5(corridor(3, 1, 16, true), data);  // 30 closing steps, 10 opening
+  const Config c = offline_config(data, {"algo=bc", "num_train_steps=100", "iql.discrete_gripper=true"});
+  train_run(c, dir + "/bc");
+  const json weights = read_json_file(dir + "/bc/run.json")["data"]["gripper_class_weights"];
+  ASSERT_EQ(weights.size(), 2u);
+  EXPECT_DOUBLE_EQ(weights[0].get<double>(), 40.0 / 20.0);
+  EXPECT_DOUBLE_EQ(weights[1].get<double>(), 40.0 / 60.0);
+  // One action dimension leaves no arm: refused in one line naming the file, nothing created.
+  const std::string one_dim = write_corridor(dir, 1, 1);
+  const std::string e = error_of([&] {
+    train_run(offline_config(one_dim, {"algo=bc", "iql.discrete_gripper=true"}), dir + "/one");
+  });
+  EXPECT_EQ(e, one_dim + ": iql.discrete_gripper needs >= 2 action dimensions, the actions have 1");
+  EXPECT_FALSE(fs::exists(dir + "/one"));
 }
 
 std::string metrics_without_wall_time(const std::string& file) {
