@@ -16,6 +16,11 @@ eval_learned_return: false    # no render per evaluation step (~0.9 h of a 1M-st
 save_interval: 10000
 image_size: 224
 max_episode_steps: 500
+# The VLM sees the scene's shadows and lighting, as the authors' renders had them (in sweep-into
+# the hole's depth is hard to see without); each step and the reward net stay fast (a full render
+# costs ~10x a fast one: docs/PERFORMANCE.md, BM_Render), the ~50 queried frames a session are
+# re-rendered from their simulator states.
+teacher_render_quality: full
 # Frames for the reward model: the reference keeps 200,000 raw 224x224 frames (30 GB; its
 # buffer holds 200,000 steps when it learns from images, not num_train_steps). Here the same
 # 200,000-step buffer keeps them zstd-compressed against the run's first frame (lossless; the

@@ -18,7 +18,7 @@ store_frames: true            # 71x71x3 = 15 KB a step
 # Not in the paper: the learned reward's range collapsed to ~0.003 along an expert episode in a
 # 30k-step run (the rating model sees min-max normalised returns only), too little signal for SAC
 # next to its entropy bonus; standardising it over the buffer made drawer-open succeed by 4k steps.
-reward_normalize: true
+reward_normalize: buffer
 sac:
   hidden: 128
   layers: 2

@@ -13,7 +13,7 @@ function(erlvlm_add_test_suite name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 endfunction()
 
-foreach(module core compute env teacher data reward rl train offline)
+foreach(module core compute env teacher data reward similarity rl train offline)
   add_subdirectory(${module})
 endforeach()
 

@@ -3,6 +3,10 @@
 # schedule, scene and SAC. Differences that remain: docs/RESULTS.md.
 extends: ../soccer.yaml
 method: rl-vlm-f
+# RL-VLM-F's frames (its train_PEBBLE.py): a 480 px render resized to 300 px, uncropped for
+# soccer; the VLM and the reward CNN see the same image.
+render_size: 480
+image_size: 300
 # RL-VLM-F's goal sentence: its pairwise prompt reads "The goal is to {task}."
 task_description: "move the soccer ball into the goal"
 reward_batch: 40

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 
 #include "erlvlm/core/error.h"
@@ -118,6 +119,16 @@ Image resize_image(const Image& src, int width, int height) {
     }
   }
   return dst;
+}
+
+Image crop_square(const Image& image, int top, int left, int size) {
+  if (top < 0 || left < 0 || size < 1 || top + size > image.height || left + size > image.width)
+    throw Error("crop " + std::to_string(size) + "x" + std::to_string(size) + " at row " + std::to_string(top) +
+                ", column " + std::to_string(left) + " lies outside the " + std::to_string(image.width) + "x" +
+                std::to_string(image.height) + " image");
+  Image out(size, size);
+  for (int y = 0; y < size; ++y) std::memcpy(out.at(0, y), image.at(left, top + y), static_cast<size_t>(size) * 3);
+  return out;
 }
 
 }  // namespace erlvlm

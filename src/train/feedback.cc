@@ -1,5 +1,6 @@
 #include "feedback.h"
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <sstream>
@@ -80,6 +81,11 @@ Feedback::Feedback(const Config& config, const LoopSettings& settings, const Run
   gt.set("teacher.confusion", "[]", "ground truth");
   gt.set("teacher.noise", "0", "ground truth");
   truth_ = teacher::make_teacher(gt);
+  if (config_.get_string("teacher_render_quality") == "full" && config_.get_string("render_quality") != "full") {
+    Config full = config_;
+    full.set("render_quality", "full", "teacher_render_quality=full");
+    teacher_env_ = env::make_env(full);
+  }
 }
 
 fs::path Feedback::answers_file() const { return settings_.preferences() ? run_.preferences() : run_.ratings(); }
@@ -97,14 +103,19 @@ teacher::Teacher& Feedback::teacher_for_session(std::unique_ptr<teacher::Teacher
   return *synthetic;
 }
 
+std::vector<int64_t> Feedback::segment_slots(int64_t end) const {
+  std::vector<int64_t> slots;
+  const int64_t cap = store_.capacity();
+  for (int64_t h = settings_.segment - 1; h >= 0; --h) slots.push_back((end - h + cap) % cap);
+  return slots;
+}
+
 teacher::Segment Feedback::segment_at(int64_t end) {
   teacher::Segment seg;
   double ret = 0;
-  const int64_t cap = store_.capacity();
-  for (int64_t h = settings_.segment - 1; h >= 0; --h) {
-    const int64_t slot = (end - h + cap) % cap;
+  for (const int64_t slot : segment_slots(end)) {
     const StepInfo info = store_.info(slot);
-    seg.frames.push_back(store_.image(slot));
+    seg.frames.push_back(teacher_env_ ? store_.rendered_image(slot, *teacher_env_) : store_.image(slot));
     seg.progress.push_back(info.progress);
     seg.success.push_back(info.success);
     ret += info.true_reward;
@@ -123,8 +134,10 @@ bool Feedback::count_answer(const Answer& a) {
   return false;
 }
 
-json Feedback::keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest) {
+json Feedback::keep_segment(const teacher::Segment& seg, int64_t end, int64_t row, const std::string& tag,
+                           torch::Tensor& dest) {
   const int64_t H = settings_.segment, frame_bytes = store_.frame_bytes();
+  const auto slots = segment_slots(end);
   json paths = json::array();
   for (int64_t h = 0; h < H; ++h) {
     char name[64];
@@ -132,7 +145,7 @@ json Feedback::keep_segment(const teacher::Segment& seg, int64_t row, const std:
                   static_cast<long long>(h));
     save_png((run_.root() / name).string(), seg.frames[h]);
     paths.push_back(name);
-    image_to_chw(seg.frames[h], settings_.image_size, dest.data_ptr<uint8_t>() + (row * H + h) * frame_bytes);
+    store_.frame(slots[h], dest.data_ptr<uint8_t>() + (row * H + h) * frame_bytes);
   }
   return paths;
 }
@@ -176,7 +189,7 @@ void Feedback::rating_session(int64_t step, const std::vector<int64_t>& ends) {
   const auto truths = truth_->rate(segs);
   keep_answers(answers, step, run_.ratings(), [&](size_t i, int64_t row, json& j) {
     const int rating = *answers[i].rating;
-    j["frames"] = keep_segment(segs[i], row, "", frames_);
+    j["frames"] = keep_segment(segs[i], ends[i], row, "", frames_);
     j["rating"] = rating;
     j["teacher"] = t.name();
     if (!answers[i].analysis().empty()) j["text"] = answers[i].analysis();
@@ -203,8 +216,8 @@ void Feedback::preference_session(int64_t step, const std::vector<int64_t>& ends
   const auto score = [](const teacher::Segment& s) { return s.success.back() ? 2.0 : s.progress.back(); };
   keep_answers(answers, step, run_.preferences(), [&](size_t i, int64_t row, json& j) {
     const int preference = *answers[i].preference;
-    j["frames_a"] = keep_segment(first[i], row, "a", frames_);
-    j["frames_b"] = keep_segment(second[i], row, "b", second_frames_);
+    j["frames_a"] = keep_segment(first[i], ends[2 * i], row, "a", frames_);
+    j["frames_b"] = keep_segment(second[i], ends[2 * i + 1], row, "b", second_frames_);
     j["preference"] = preference;
     j["teacher"] = t.name();
     const double sa = score(first[i]), sb = score(second[i]);
@@ -267,6 +280,25 @@ int64_t Feedback::fit() {
   }
   reward_opt_ = optimizer_bytes(trainer.optimizer());
   return passes;
+}
+
+std::optional<std::pair<double, double>> rated_span_of(const torch::Tensor& segment_rewards,
+                                                       const std::vector<int64_t>& labels) {
+  if (labels.empty()) return std::nullopt;
+  const auto [lowest, highest] = std::minmax_element(labels.begin(), labels.end());
+  if (*lowest == *highest) return std::nullopt;
+  auto l = torch::tensor(labels, torch::kInt64);
+  auto r = segment_rewards.to(torch::kFloat64);
+  auto class_mean = [&](int64_t c) { return r.index({l == c}).mean().item<double>(); };
+  return std::make_pair(class_mean(*lowest), class_mean(*highest));
+}
+
+std::optional<std::pair<double, double>> Feedback::rated_reward_span() {
+  const int64_t m = answers();
+  if (settings_.preferences() || m == 0) return std::nullopt;
+  // A segment's reward is its frames' mean (the rating objective sums them: the same order).
+  auto per_frame = ensemble_.mean_rewards(frames_.slice(0, 0, m).flatten(0, 1), settings_.reward_infer_batch);
+  return rated_span_of(per_frame.view({m, settings_.segment}).mean(1), labels_);
 }
 
 double Feedback::teacher_accuracy() const {

@@ -6,6 +6,7 @@
 #include <torch/torch.h>
 
 #include <map>
+#include <optional>
 #include <memory>
 #include <random>
 #include <string>
@@ -33,6 +34,11 @@ struct QueryPool {
 std::vector<int64_t> sample_segment_ends(const StepStore& store, int64_t stored_steps, int64_t finished_episodes,
                                          const QueryPool& pool, int64_t count, std::mt19937_64& rng);
 
+// The mean of `segment_rewards` [n] over the segments of the lowest label and over those of the
+// highest label present; none with fewer than two labels (Feedback::rated_reward_span).
+std::optional<std::pair<double, double>> rated_span_of(const torch::Tensor& segment_rewards,
+                                                       const std::vector<int64_t>& labels);
+
 class Feedback {
  public:
   // `config` is the run's (the teachers are built from it); the ensemble is the one the fits
@@ -47,6 +53,11 @@ class Feedback {
   // Fits the reward on the whole dataset (seeded by the session); the passes it ran (0: nothing
   // to learn from yet).
   int64_t fit();
+
+  // The current model's mean reward over the rated frames of the lowest class and of the highest
+  // class present (reward_normalize=rated maps them to 0 and 1); none with fewer than two classes
+  // or for preferences.
+  std::optional<std::pair<double, double>> rated_reward_span();
 
   int64_t queries_spent() const { return queries_spent_; }
   int64_t queries_failed() const { return queries_failed_; }
@@ -73,6 +84,7 @@ class Feedback {
  private:
   void rating_session(int64_t step, const std::vector<int64_t>& ends);
   void preference_session(int64_t step, const std::vector<int64_t>& ends);
+  // The segment ending at `end_slot` as the teacher sees it (teacher_render_quality).
   teacher::Segment segment_at(int64_t end_slot);
   // The VLM teacher, or a synthetic one seeded for this session (kept in `synthetic`).
   teacher::Teacher& teacher_for_session(std::unique_ptr<teacher::Teacher>& synthetic);
@@ -86,8 +98,11 @@ class Feedback {
                     Describe&& describe);
   template <typename Answer>
   void check_usable_answers(const std::vector<Answer>& answers, int64_t step);
-  // Writes a segment's frames as images/<row>_<tag><h>.png and into dest[row]; their paths.
-  nlohmann::json keep_segment(const teacher::Segment& seg, int64_t row, const std::string& tag, torch::Tensor& dest);
+  // Writes the frames the teacher saw as images/<row>_<tag><h>.png, and the run's own frames of
+  // the segment ending at `end_slot` into dest[row] (what the reward net fits); the PNGs' paths.
+  nlohmann::json keep_segment(const teacher::Segment& seg, int64_t end_slot, int64_t row, const std::string& tag,
+                              torch::Tensor& dest);
+  std::vector<int64_t> segment_slots(int64_t end_slot) const;
 
   const Config& config_;
   const LoopSettings& settings_;
@@ -95,6 +110,7 @@ class Feedback {
   StepStore& store_;
   reward::RewardEnsemble& ensemble_;
   std::unique_ptr<teacher::Teacher> vlm_teacher_, truth_;
+  std::unique_ptr<env::Env> teacher_env_;  // renders the teacher's frames; null: the store's frames
   std::mt19937_64 sample_rng_;
   // The dataset in memory: [max_feedback, H, 3, S, S] (the second segments of pairs apart).
   torch::Tensor frames_, second_frames_;

@@ -47,7 +47,7 @@ void timed(double& seconds, F&& f) {
 }
 
 FrameKeeping frame_keeping(const LoopSettings& s) {
-  if (!s.learned_reward()) return FrameKeeping::None;
+  if (!s.frame_reward()) return FrameKeeping::None;
   if (!s.store_frames) return FrameKeeping::Rerendered;
   return s.compress_frames ? FrameKeeping::Compressed : FrameKeeping::Raw;
 }
@@ -128,6 +128,7 @@ class Loop {
   std::unique_ptr<rl::ReplayBuffer> buffer_;
   std::unique_ptr<rl::SacAgent> agent_;
   std::unique_ptr<reward::RewardEnsemble> ensemble_;
+  std::unique_ptr<similarity::SimilarityModel> similarity_;  // clip-score and roboclip
   std::unique_ptr<StepStore> store_;
   std::unique_ptr<StepRewards> rewards_;
   std::unique_ptr<Feedback> feedback_;  // null for env-reward and none
@@ -182,9 +183,17 @@ Loop::Loop(const Config& config, const TrainOptions& options, RunDir run)
                                                          derive_seed(settings_.seed, Stream::RewardInit));
     ensemble_->set_inference_bf16(settings_.reward_infer_bf16);
   }
+  if (settings_.similarity_reward()) {
+    const bool clip = settings_.method == Method::ClipScore;
+    similarity_ = std::make_unique<similarity::SimilarityModel>(
+        config_.get_string(clip ? "clip.model_dir" : "roboclip.model_dir"),
+        clip ? similarity::ModelKind::Image : similarity::ModelKind::Video);
+    if (!clip && !config_.get_string("roboclip.demo_video").empty())
+      similarity_->use_demo_video(config_.get_string("roboclip.demo_video"));
+  }
   store_ = std::make_unique<StepStore>(capacity_, state_dim_, settings_.image_size, frame_keeping(settings_),
-                                       learned() ? env::make_env(config_) : nullptr);
-  rewards_ = std::make_unique<StepRewards>(settings_, capacity_, ensemble_.get());
+                                       settings_.frame_reward() ? env::make_env(config_) : nullptr);
+  rewards_ = std::make_unique<StepRewards>(settings_, capacity_, ensemble_.get(), similarity_.get());
   if (learned()) feedback_ = std::make_unique<Feedback>(config_, settings_, run_, *store_, *ensemble_);
 }
 
@@ -215,7 +224,7 @@ TrainResult Loop::run() {
     take_step();
     end_of_step();
   }
-  if (learned()) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
+  if (settings_.frame_reward()) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   if (stopping && step_ < total) {
     save_checkpoint();
     progress_->finish("stopped");
@@ -251,7 +260,7 @@ void Loop::learn_before_step() {
   const bool feedback_now = k.is_feedback_step(step_, learned(), feedback_ ? feedback_->queries_spent() : 0);
   // A fit changes the reward model: the steps before it get their rewards from the model they
   // were taken under. Before an episode ends, a short run may hold no rewarded step for SAC yet.
-  if (learned() && (feedback_now || (step_ > k.num_seed_steps && buffer_->pending() == buffer_->size())))
+  if (settings_.frame_reward() && (feedback_now || (step_ > k.num_seed_steps && buffer_->pending() == buffer_->size())))
     episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   if (step_ == first) {
     feedback_round();
@@ -276,7 +285,10 @@ void Loop::feedback_round() {
     timed(row.session_s, [&] { feedback_->run_session(step_, buffer_->size(), episode_); });
     timed(row.fit_s, [&] { row.fit_passes = feedback_->fit(); });
   }
-  timed(row.relabel_s, [&] { rewards_->relabel(*buffer_, *store_); });
+  timed(row.relabel_s, [&] {
+    const bool rated_scale = learned() && settings_.reward_scale == RewardScale::Rated;
+    rewards_->relabel(*buffer_, *store_, rated_scale ? feedback_->rated_reward_span() : std::nullopt);
+  });
   phase_s_.session += row.session_s, phase_s_.fit += row.fit_s, phase_s_.relabel += row.relabel_s;
   if (!learned()) return;
   row.answers = feedback_->answers();
@@ -306,17 +318,21 @@ void Loop::take_step() {
   info.progress = env::episode_progress(sr.info.progress, episode_now_.progress_start, settings_.progress_goal);
   info.success = sr.info.success;
   info.true_reward = sr.reward;
-  if (learned()) {
+  if (settings_.frame_reward()) {
     uint8_t* frame = rewards_->next_pending_frame(*buffer_);
     image_to_chw(env_->render(), settings_.image_size, frame);
     const std::vector<double> sim_state = env_->state();
     store_->put(slot, info, &sim_state, frame);
-    if (!ensemble_->has_reference_frame()) give_reference_frame();
+    if (ensemble_ && !ensemble_->has_reference_frame()) give_reference_frame();
     buffer_->add_pending(obs_.data(), act_.data(), next_obs_.data(), done, sr.terminated);
     if (done || rewards_->batch_full(*buffer_)) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   } else {
     store_->put(slot, info, nullptr, nullptr);
-    const float reward = settings_.task_reward() ? static_cast<float>(sr.reward) : 0.0f;
+    float reward = settings_.task_reward() ? static_cast<float>(sr.reward) : 0.0f;
+    if (settings_.episode_reward()) {
+      image_to_chw(env_->render(), settings_.image_size, rewards_->next_episode_frame());
+      if (done) reward = rewards_->end_episode();  // RoboCLIP's: the last step's, 0 before it
+    }
     buffer_->add(obs_.data(), act_.data(), reward, next_obs_.data(), done, sr.terminated);
     episode_now_.learned_return += reward;
   }
@@ -527,7 +543,7 @@ float Loop::model_reward(const Image& frame) {
 
 EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show_progress, bool learned_return) {
   FrameReward reward;
-  if (learned_return && learned()) reward = [this](const Image& f) { return model_reward(f); };
+  if (learned_return && settings_.frame_reward()) reward = [this](const Image& f) { return model_reward(f); };
   const Policy policy = [this](const float* obs, float* action) { agent_->act(obs, action, false); };
   EvalResult r = evaluate_policy(*eval_env_, policy, settings_.seed, episodes, reward, record_dir, show_progress);
   r.checkpoint_step = step_;
@@ -536,7 +552,7 @@ EvalResult Loop::evaluate(int episodes, const std::string& record_dir, bool show
 
 void Loop::write_expert_curve(const fs::path& file) {
   FrameReward reward;
-  if (learned()) reward = [this](const Image& f) { return model_reward(f); };
+  if (settings_.frame_reward()) reward = [this](const Image& f) { return model_reward(f); };
   train::write_expert_curve(*eval_env_, settings_.seed, settings_.progress_goal, reward, file);
 }
 
@@ -565,12 +581,13 @@ std::vector<Column<EvalResult>> Loop::metrics_columns() const {
   std::vector<Column<EvalResult>> c = {
       {"step", [=](Eval) { return count(step_); }},
       {"episodes", [=](Eval) { return count(episode_); }},
-      {"train_return_learned", [=](Eval) { return num(learned() ? per_episode(row_.learned_return) : NAN); }},
+      {"train_return_learned",
+       [=](Eval) { return num(learned() || settings_.similarity_reward() ? per_episode(row_.learned_return) : NAN); }},
       {"train_return_true", [=](Eval) { return num(per_episode(row_.true_return)); }},
       {"train_success", [=](Eval) { return num(per_episode(static_cast<double>(row_.successes))); }},
       {"eval_success", [=](Eval e) { return num(e.success_rate); }},
       {"eval_return_true", [=](Eval e) { return num(e.mean_true_return); }},
-      {"eval_return_learned", [=](Eval e) { return num(learned() ? e.mean_learned_return : NAN); }},
+      {"eval_return_learned", [=](Eval e) { return num(settings_.frame_reward() ? e.mean_learned_return : NAN); }},
       {"ratings", [=](Eval) { return count(f ? f->answers() : 0); }},
   };
   // env-reward and none runs keep the rating scale's columns (zero counts), so every run's table reads alike.

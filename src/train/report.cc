@@ -3,13 +3,16 @@
 // figure can be restyled and redrawn.
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <yaml-cpp/yaml.h>
 
+#include "erlvlm/core/config.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/gnuplot.h"
 #include "erlvlm/core/system.h"
@@ -98,10 +101,45 @@ nlohmann::json read_run_info(const fs::path& path) {
   return info;
 }
 
+bool has_evaluation(const Table& metrics) {
+  const int ec = metrics.col("eval_success");
+  return ec >= 0 && std::any_of(metrics.rows.begin(), metrics.rows.end(), [ec](const auto& row) { return !std::isnan(row[ec]); });
+}
+
+// A sweep directory (erlvlm sweep: sweep.yaml beside its run directories) stands for its runs
+// that have an evaluation so far; the others are named on stderr and left out.
+std::vector<std::string> expand_sweeps(const std::vector<std::string>& dirs) {
+  std::vector<std::string> out;
+  for (const auto& d : dirs) {
+    const fs::path record = fs::path(d) / "sweep.yaml";
+    if (!fs::exists(record)) {
+      out.push_back(d);
+      continue;
+    }
+    std::vector<std::string> runs, waiting;
+    try {
+      for (const auto& run : load_yaml_file(record.string(), "sweep file")["runs"]) {
+        const fs::path dir = fs::path(d) / run["dir"].as<std::string>();
+        const bool drawn = fs::exists(dir / "metrics.csv") && has_evaluation(read_csv(dir / "metrics.csv"));
+        (drawn ? runs : waiting).push_back(dir.string());
+      }
+    } catch (const YAML::Exception& e) {
+      throw Error(record.string() + ": not a sweep file erlvlm wrote (" + e.msg + ")");
+    }
+    if (runs.empty()) throw Error(d + ": no run of this sweep has an evaluation yet: nothing to draw");
+    if (!waiting.empty())
+      std::fprintf(stderr, "report: %zu of the sweep's runs have no evaluation yet and are left out (erlvlm sweep status %s)\n",
+                   waiting.size(), d.c_str());
+    out.insert(out.end(), runs.begin(), runs.end());
+  }
+  return out;
+}
+
 }  // namespace
 
-std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, const std::string& out_dir) {
-  if (run_dirs.empty()) throw Error("report: no run directories given");
+std::vector<std::string> write_report(const std::vector<std::string>& given_dirs, const std::string& out_dir) {
+  if (given_dirs.empty()) throw Error("report: no run directories given");
+  const std::vector<std::string> run_dirs = expand_sweeps(given_dirs);
   struct Run {
     std::string name, stem;  // stem: the name as it may appear in a file name
     fs::path dir;
@@ -118,9 +156,7 @@ std::vector<std::string> write_report(const std::vector<std::string>& run_dirs, 
     r.metrics = read_csv(r.dir / "metrics.csv");
     if (r.metrics.col("step") < 0 || r.metrics.col("eval_success") < 0)
       throw Error((r.dir / "metrics.csv").string() + " lacks the step / eval_success columns");
-    bool evaluated = false;
-    for (const auto& row : r.metrics.rows) evaluated = evaluated || !std::isnan(row[r.metrics.col("eval_success")]);
-    if (!evaluated) throw Error((r.dir / "metrics.csv").string() + " has no evaluation yet: nothing to draw");
+    if (!has_evaluation(r.metrics)) throw Error((r.dir / "metrics.csv").string() + " has no evaluation yet: nothing to draw");
     r.info = read_run_info(r.dir / "run.json");
     r.stem = file_stem(r.name);
     for (const auto& earlier : runs)

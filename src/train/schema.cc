@@ -6,6 +6,7 @@
 #include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
 #include "erlvlm/reward/config.h"
+#include "erlvlm/similarity/model_info.h"
 #include "erlvlm/teacher/teacher.h"
 #include "erlvlm/train/train.h"
 
@@ -17,9 +18,20 @@ ConfigSchema train_config_schema() {
   s.add_string("method", "erl-vlm",
                "erl-vlm (MAE + stratified + class weights) | rbrl (CE, uniform batches) | rl-vlm-f "
                "(preferences) | env-reward (the task's reward, no teacher) | none (the no-feedback control: "
-               "PEBBLE's unsupervised phase, then SAC on zero reward; no teacher, no reward model); "
-               "explicit reward_loss, batch_stratify, weighting_loss override the method's choice",
-               {"erl-vlm", "rbrl", "rl-vlm-f", "env-reward", "none"})
+               "PEBBLE's unsupervised phase, then SAC on zero reward; no teacher, no reward model) | clip-score "
+               "(each frame's CLIP score, clip.model_dir) | roboclip (each episode's RoboCLIP score at its last "
+               "step, roboclip.model_dir); explicit reward_loss, batch_stratify, weighting_loss override the "
+               "method's choice",
+               {"erl-vlm", "rbrl", "rl-vlm-f", "env-reward", "none", "clip-score", "roboclip"})
+      .add_string("clip.model_dir", "",
+                  "method=clip-score: the CLIP model folder (model.yaml, image_encoder.pt, text_embedding.pt; "
+                  "scripts/export_clip.py, docs/SIMILARITY.md)")
+      .add_string("roboclip.model_dir", "",
+                  "method=roboclip: the video model folder (model.yaml with clip_frames, image_encoder.pt, "
+                  "text_embedding.pt; scripts/export_roboclip.py)")
+      .add_string("roboclip.demo_video", "",
+                  "method=roboclip: score episodes against this demonstration's embedding instead of the "
+                  "description's (uint8 T x H x W x 3 saved with torch.save; export_roboclip.py --demo)")
       .add_int("num_train_steps", 1000000, "env steps of the whole run")
       .add_int("num_seed_steps", 1000, "uniformly random actions at the start")
       .add_int("num_unsup_steps", 9000, "PEBBLE unsupervised steps (state-entropy reward) after the seed steps")
@@ -46,6 +58,11 @@ ConfigSchema train_config_schema() {
                 "false skips those renders (bench_env's BM_Render)")
       .add_int("save_interval", 10000, "checkpoint at the first episode end after every this many steps")
       .add_int("replay_capacity", 0, "replay buffer slots (0 = num_train_steps)")
+      .add_string("teacher_render_quality", "same",
+                  "the frames the teacher rates: same (the run's render_quality) or full (re-rendered "
+                  "from the stored simulator state with the scene's shadows and lighting, as the "
+                  "authors' VLM saw them; the reward net keeps the run's frames: docs/TRAIN.md)",
+                  {"same", "full"})
       .add_bool("store_frames", true,
                 "keep each step's frame (uint8, image_size^2 x 3 bytes); false: keep only the "
                 "simulator state and re-render frames for sessions and relabelling")
@@ -66,9 +83,12 @@ ConfigSchema train_config_schema() {
                   "textbook formulation, rl/sac_autograd.h; the same results to float rounding)",
                   {"derived", "autograd"})
       .add_double("sac.init_temperature", 0.1, "SAC initial temperature")
-      .add_bool("reward_normalize", false,
-                "standardise the learned reward over the replay buffer at each relabelling (mean 0, "
-                "std 1) and apply the same affine map to new steps; not in the paper")
+      .add_string("reward_normalize", "none",
+                  "the learned reward's scale (not in the paper; docs/TRAIN.md): none (the model's "
+                  "own); buffer (standardised over the replay buffer at each relabelling); rated (the "
+                  "model's mean on the rated frames of the lowest class -> 0, of the highest -> 1); "
+                  "new steps get the same affine map. true/false: older spellings of buffer/none",
+                  {"none", "buffer", "rated", "true", "false"})
       .add_int("reward_infer_batch", 256, "frames per batch when relabelling")
       .add_string("reward_infer_precision", "fp32",
                   "the reward CNN's inference (each step's reward, relabelling, evaluation): fp32; bf16 "
@@ -96,13 +116,38 @@ void check_positive(const Config& c, const std::string& key, int64_t min = 1) {
   if (c.get_int(key) < min)
     throw Error(key + " must be >= " + std::to_string(min) + ", got " + std::to_string(c.get_int(key)));
 }
+// The similarity methods' model folder, read before the run starts: model.yaml's checks here
+// (the TorchScript files load when the loop is built).
+void check_similarity_model(const Config& c, const std::string& method) {
+  const bool clip = method == "clip-score";
+  const std::string key = clip ? "clip.model_dir" : "roboclip.model_dir";
+  const std::string& dir = c.get_string(key);
+  if (dir.empty())
+    throw Error("method=" + method + " needs " + key + "=DIR, a model folder (scripts/" +
+                (clip ? "export_clip.py" : "export_roboclip.py") + ", docs/SIMILARITY.md)");
+  const auto info = similarity::read_model_info(dir, clip ? similarity::ModelKind::Image : similarity::ModelKind::Video);
+  // The embedding is of the text it was exported with: a folder made for another task's
+  // description would score every frame against the wrong goal.
+  const std::string& description = c.get_string("task_description");
+  const bool demo = !clip && !c.get_string("roboclip.demo_video").empty();  // the description is not scored
+  if (!info.text.empty() && info.text != description && !demo)
+    throw Error(key + "=" + dir + " embeds \"" + info.text + "\", not task_description \"" + description +
+                "\": export the folder again with --description, or set task_description");
+  const std::string& scale = c.get_string("reward_normalize");
+  if (scale == "rated" || (!clip && scale != "none" && scale != "false"))
+    throw Error("reward_normalize=" + scale + " with method=" + method + ": " +
+                (clip ? "rated maps rating classes to 0 and 1, and clip-score has no ratings (use buffer or none)"
+                      : "roboclip's sparse episode reward is never relabelled (use none)"));
+}
+
 }  // namespace
 
 Config resolve_train_config(const std::vector<std::string>& yaml_files, const std::vector<std::string>& overrides) {
   Config c = Config::resolve(train_config_schema(), yaml_files, map_overrides(overrides));
   c.set("task", env::canonical_task_name(c.get_string("task")), "task");
   const std::string& method = c.get_string("method");
-  const bool rated = method != "env-reward" && method != "none";  // a teacher and a reward model
+  const bool similarity = method == "clip-score" || method == "roboclip";
+  const bool rated = method != "env-reward" && method != "none" && !similarity;  // a teacher and a reward model
   if (method == "rbrl") {
     if (!c.is_set("reward_loss")) c.set("reward_loss", "ce", "method=rbrl");
     if (!c.is_set("batch_stratify")) c.set("batch_stratify", "false", "method=rbrl");
@@ -151,6 +196,10 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
   if (c.get_int("num_unsup_steps") > 0 && c.get_int("knn_k") >= c.get_int("num_seed_steps"))
     throw Error("knn_k (" + std::to_string(c.get_int("knn_k")) + ") must be smaller than num_seed_steps (" +
                 std::to_string(c.get_int("num_seed_steps")) + "): the state-entropy k-NN starts on the seed steps' states");
+  if (method == "rl-vlm-f" && c.get_string("reward_normalize") == "rated")
+    throw Error("reward_normalize=rated maps rating classes to 0 and 1: method=rl-vlm-f has preferences, "
+                "not classes (use buffer or none)");
+  if (similarity) check_similarity_model(c, method);
   reward::compute_threads_from(c);
   teacher::resolve_labels(c);  // labels agree with num_ratings
   // The fit's and the synthetic teacher's settings now, not at the first rating session

@@ -12,7 +12,17 @@ Method method_from(const std::string& name) {
   if (name == "rbrl") return Method::Rbrl;
   if (name == "erl-vlm") return Method::ErlVlm;
   if (name == "none") return Method::None;
+  if (name == "clip-score") return Method::ClipScore;
+  if (name == "roboclip") return Method::RoboClip;
   throw Error("internal: method " + name + " passed the schema");
+}
+
+RewardScale reward_scale_from(const std::string& name) {
+  // true and false: the key's spellings before it had modes (older run directories resume).
+  if (name == "buffer" || name == "true") return RewardScale::Buffer;
+  if (name == "rated") return RewardScale::Rated;
+  if (name == "none" || name == "false") return RewardScale::Raw;
+  throw Error("internal: reward_normalize " + name + " passed the schema");
 }
 
 namespace {
@@ -69,9 +79,9 @@ LoopSettings loop_settings_from(const Config& c) {
   s.num_eval_episodes = c.get_int("num_eval_episodes");
   s.save_interval = c.get_int("save_interval");
   s.eval_learned_return = c.get_bool("eval_learned_return");
-  s.store_frames = c.get_bool("store_frames") && s.learned_reward();
+  s.store_frames = c.get_bool("store_frames") && s.frame_reward();
   s.compress_frames = c.get_bool("compress_frames");
-  s.reward_normalize = c.get_bool("reward_normalize");
+  s.reward_scale = reward_scale_from(c.get_string("reward_normalize"));
   s.reward_infer_batch = c.get_int("reward_infer_batch");
   s.reward_infer_bf16 = c.get_string("reward_infer_precision") == "bf16";
   s.progress_goal = c.get_double("progress_goal");

@@ -11,8 +11,17 @@
 namespace erlvlm::train {
 
 // None: the no-feedback control (PEBBLE's unsupervised phase, then SAC on zero reward).
-enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward, None };
+// ClipScore, RoboClip: the similarity-score baselines (docs/SIMILARITY.md), no teacher.
+enum class Method { ErlVlm, Rbrl, RlVlmF, EnvReward, None, ClipScore, RoboClip };
 Method method_from(const std::string& name);
+
+// The affine map from the reward model's output to the buffer's reward (reward_normalize): the
+// rating objective sees per-batch min-max normalised returns only, so nothing else sets a scale.
+// Buffer: standardised over the buffer at each relabelling (drifts with the policy's success
+// share). Rated: the model's mean over the rated frames of the lowest class present -> 0 and of
+// the highest -> 1, set at each relabelling (tied to what the ratings say, not to the buffer).
+enum class RewardScale { Raw, Buffer, Rated };
+RewardScale reward_scale_from(const std::string& name);
 
 // The run's random streams, each from its own seed derived from the run's `seed`. The numbers
 // are the ones earlier versions used, so a run's streams (and results) stay as they were.
@@ -51,14 +60,22 @@ struct LoopSettings {
   int64_t eval_frequency = 1, num_eval_episodes = 1, save_interval = 1;
   bool eval_learned_return = true;
   bool store_frames = true, compress_frames = false;
-  bool reward_normalize = false;
+  RewardScale reward_scale = RewardScale::Raw;
   int64_t reward_infer_batch = 256;
   bool reward_infer_bf16 = false;
   double progress_goal = 0;
   bool show_progress = true;
   rl::SacSettings sac;
 
-  bool learned_reward() const { return method != Method::EnvReward && method != Method::None; }
+  // A reward model fitted to a teacher's answers.
+  bool learned_reward() const {
+    return method != Method::EnvReward && method != Method::None && !similarity_reward();
+  }
+  bool similarity_reward() const { return method == Method::ClipScore || method == Method::RoboClip; }
+  // Each step's frame is rewarded by a model (the learned one or CLIP's score) in batches.
+  bool frame_reward() const { return learned_reward() || method == Method::ClipScore; }
+  // RoboCLIP: the episode's frames are scored at its end, the reward of its last step.
+  bool episode_reward() const { return method == Method::RoboClip; }
   // The buffer's reward without a learned one: the task's (env-reward) or 0 (none).
   bool task_reward() const { return method == Method::EnvReward; }
   bool preferences() const { return method == Method::RlVlmF; }

@@ -67,10 +67,12 @@ void StepStore::keep_frame(int64_t slot, const uint8_t* chw) {
   if (first_frame_.empty()) first_frame_.assign(chw, chw + n);
 }
 
-void StepStore::render(int64_t slot, uint8_t* chw) {
+void StepStore::render(int64_t slot, uint8_t* chw) { image_to_chw(rendered_image(slot, *render_env_), image_size_, chw); }
+
+Image StepStore::rendered_image(int64_t slot, env::Env& env) const {
   const double* s = states_.data_ptr<double>() + slot * state_dim_;
-  render_env_->set_state(std::vector<double>(s, s + state_dim_));
-  image_to_chw(render_env_->render(), image_size_, chw);
+  env.set_state(std::vector<double>(s, s + state_dim_));
+  return env.render();
 }
 
 void StepStore::frame(int64_t slot, uint8_t* chw) {

@@ -41,6 +41,8 @@ class StepStore {
 
   void frame(int64_t slot, uint8_t* chw);
   Image image(int64_t slot);
+  // The slot's simulator state rendered anew by `env` (another render quality than the run's).
+  Image rendered_image(int64_t slot, env::Env& env) const;
   // The frames of `slots` [n, 3, S, S]: stored ones decoded on every core, re-rendered ones on
   // this thread (one EGL context).
   torch::Tensor frames(const torch::Tensor& slots);

@@ -39,6 +39,18 @@ TEST(Image, ResizeAveragesAreasAndKeepsOrientation) {
   EXPECT_LT(big.at(0, 4)[0], big.at(7, 4)[0]);
 }
 
+TEST(Image, CropSquareCutsTheRowsAndColumnsAsked) {
+  Image image(5, 4);
+  for (int y = 0; y < 4; ++y)
+    for (int x = 0; x < 5; ++x) image.at(x, y)[0] = static_cast<uint8_t>(10 * y + x);
+  const Image c = crop_square(image, 1, 2, 3);
+  ASSERT_EQ(c.width, 3);
+  ASSERT_EQ(c.height, 3);
+  EXPECT_EQ(c.at(0, 0)[0], 12);  // row 1, column 2
+  EXPECT_EQ(c.at(2, 2)[0], 34);
+  EXPECT_THROW(crop_square(image, 2, 2, 3), Error);  // rows 2..4 of 4
+}
+
 TEST(Image, UnreadableFilesAreNamed) {
   auto path = (std::filesystem::temp_directory_path() / "erlvlm_not_a.png").string();
   std::ofstream(path) << "this is not a png";

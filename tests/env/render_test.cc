@@ -8,6 +8,7 @@
 #include <thread>
 
 #include "env_test_util.h"
+#include "erlvlm/core/error.h"
 #include "metaworld/sawyer_env.h"
 #include "metaworld/sawyer_task.h"
 #include "render/renderer.h"
@@ -186,6 +187,26 @@ TEST(RenderQuality, FullQualityDiffersFromFast) {
   fast->reset(0);
   full->reset(0);
   EXPECT_GT(changed_pixels(fast->render(), full->render()), 0) << "shadows should show";
+}
+
+// RL-VLM-F's frames: a larger render, a square cut out of it, resized to image_size.
+TEST(RenderCrop, AFrameIsTheCropOfTheLargerRenderResized) {
+  ERLVLM_SKIP_WITHOUT_RENDERING();
+  auto whole = make_test_env({"sweep-into", "builtin"}, {"image_size=96"});
+  auto cropped = make_test_env({"sweep-into", "builtin"}, {"image_size=24", "render_size=96", "render_crop=20,30,48"});
+  whole->reset(0);
+  cropped->reset(0);
+  const Image got = cropped->render();
+  EXPECT_EQ(got.width, 24);
+  EXPECT_EQ(got.pixels, resize_image(crop_square(whole->render(), 20, 30, 48), 24, 24).pixels);
+  for (const char* bad : {"render_crop=60,0,48", "render_crop=1,2", "render_crop=a,b,c"}) {
+    try {
+      make_test_env({"sweep-into", "builtin"}, {"image_size=24", "render_size=96", bad});
+      ADD_FAILURE() << bad << " was accepted";
+    } catch (const Error& e) {
+      EXPECT_NE(std::string(e.what()).find("render_crop"), std::string::npos) << e.what();
+    }
+  }
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 # The modules' dependency rule as a test: a module's sources and public headers include only
-# headers of the modules it may use (core <- compute, env, teacher, data <- reward, rl <- train <- offline).
+# headers of the modules it may use (core <- compute, env, teacher, data <- reward, similarity, rl <- train <- offline).
 # Run: cmake -DSOURCE_DIR=<repo> -P check_layering.cmake
 cmake_policy(SET CMP0057 NEW)
 set(allowed_core core)
@@ -7,13 +7,14 @@ set(allowed_compute core compute)
 set(allowed_env core env)
 set(allowed_teacher core teacher)
 set(allowed_reward core compute reward)
+set(allowed_similarity core similarity)
 set(allowed_rl core compute rl)
 set(allowed_data core data)
-set(allowed_train core compute env teacher reward rl train)
-set(allowed_offline core compute env teacher data reward rl train offline)
+set(allowed_train core compute env teacher reward similarity rl train)
+set(allowed_offline core compute env teacher data reward similarity rl train offline)
 
 set(problems "")
-foreach(module core compute env teacher data reward rl train offline)
+foreach(module core compute env teacher data reward similarity rl train offline)
   # Sources, private headers and public ones (src/<module>/include/erlvlm/<module>/).
   file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc")
   foreach(f ${files})

@@ -1,8 +1,9 @@
 // The training loop's parts on their own: typed settings and the schedule, the query pool, a
-// checkpoint's state fields, the CSV tables, the step store.
+// checkpoint's state fields, the CSV tables, the step store, the learned reward's scale.
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -16,9 +17,11 @@
 #include "erlvlm/core/error.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/train/train.h"
+#include "erlvlm/env/env.h"
 #include "feedback.h"
 #include "erlvlm/train/metrics_table.h"
 #include "settings.h"
+#include "step_rewards.h"
 #include "step_store.h"
 
 namespace erlvlm::train {
@@ -209,6 +212,100 @@ TEST(StepStore, KeepsEachStepsInfoAndSavesIt) {
   EXPECT_EQ(back.true_reward, -1.25);
   EXPECT_EQ(loaded.info(0).episode, -1);  // never written
   EXPECT_FLOAT_EQ(loaded.true_rewards(torch::tensor({2}, torch::kInt64))[0].item<float>(), -1.25f);
+}
+
+TEST(RewardScale, RatedSpanIsTheMeanOfTheLowestAndTheHighestClassPresent) {
+  auto r = torch::tensor({0.1, 0.3, 0.9, 0.5, 0.7}, torch::kFloat64);
+  // Classes 0 and 2 of three: the middle class is not an end.
+  auto span = rated_span_of(r, {0, 0, 2, 1, 2});
+  ASSERT_TRUE(span.has_value());
+  EXPECT_DOUBLE_EQ(span->first, 0.2);
+  EXPECT_DOUBLE_EQ(span->second, 0.8);
+  // Without the top class the highest present is the end (Average before any Good).
+  span = rated_span_of(r, {0, 1, 1, 0, 1});
+  ASSERT_TRUE(span.has_value());
+  EXPECT_DOUBLE_EQ(span->first, 0.3);
+  EXPECT_NEAR(span->second, (0.3 + 0.9 + 0.7) / 3, 1e-12);
+  EXPECT_FALSE(rated_span_of(r, {1, 1, 1, 1, 1}).has_value());  // one class: no scale to read
+  EXPECT_FALSE(rated_span_of(torch::zeros({0}), {}).has_value());
+}
+
+// A step store keeping frames asks for an env (it could re-render them); these tests give frames.
+std::unique_ptr<env::Env> any_env() {
+  return env::make_env(Config::resolve(env::env_config_schema(), {}, {"task=drawer-open"}));
+}
+
+// Fills a buffer of `n` steps whose frames differ and returns their raw model rewards.
+torch::Tensor fill_steps(rl::ReplayBuffer& buffer, StepStore& store, reward::RewardEnsemble& ensemble, int64_t n,
+                         int64_t image_size) {
+  auto frames = torch::randint(0, 256, {n, 3, image_size, image_size}, torch::kUInt8);
+  const float zero = 0;
+  const std::vector<double> sim_state{0.0};
+  for (int64_t i = 0; i < n; ++i) {
+    buffer.add(&zero, &zero, 0.0f, &zero, false, false);
+    store.put(i, StepInfo{}, &sim_state, frames[i].data_ptr<uint8_t>());
+  }
+  return ensemble.mean_rewards(frames).to(torch::kFloat64).flatten();
+}
+
+TEST(RewardScale, RatedMapsTheSpanTo0And1AndNewStepsGetTheSameMap) {
+  torch::manual_seed(3);
+  LoopSettings s = loop_settings_from(resolve_train_config({}, {"image_size=47", "reward_normalize=rated"}));
+  EXPECT_EQ(s.reward_scale, RewardScale::Rated);
+  reward::NetSpec spec;
+  spec.image_size = 47;
+  reward::RewardEnsemble ensemble(spec, 7);
+  rl::ReplayBuffer buffer(16, 1, 1);
+  StepStore store(16, 1, 47, FrameKeeping::Raw, any_env());
+  StepRewards rewards(s, 16, &ensemble);
+  auto raw = fill_steps(buffer, store, ensemble, 6, 47);
+  const double low = raw[0].item<double>(), high = raw[1].item<double>();
+  ASSERT_GT(std::abs(high - low), 1e-6);
+  rewards.relabel(buffer, store, std::make_pair(low, high));
+  auto expected = (raw - low) / (high - low);
+  EXPECT_TRUE(torch::allclose(buffer.rewards().to(torch::kFloat64).flatten(), expected, 1e-4, 1e-5));
+  EXPECT_NEAR(buffer.rewards().flatten()[0].item<float>(), 0.0, 1e-5);
+  EXPECT_NEAR(buffer.rewards().flatten()[1].item<float>(), 1.0, 1e-5);
+
+  // A new step's reward comes through the same map.
+  auto frame = torch::randint(0, 256, {1, 3, 47, 47}, torch::kUInt8);
+  std::memcpy(rewards.next_pending_frame(buffer), frame.data_ptr<uint8_t>(), frame.numel());
+  const float zero = 0;
+  buffer.add_pending(&zero, &zero, &zero, false, false);
+  const double got = rewards.reward_pending(buffer);
+  EXPECT_NEAR(got, (ensemble.mean_rewards(frame).flatten()[0].item<double>() - low) / (high - low), 1e-4);
+
+  // Without a span (one class rated so far) or with a degenerate one, the last map stays.
+  StepRewards same(s, 16, &ensemble);
+  same.relabel(buffer, store, std::make_pair(low, high));
+  same.relabel(buffer, store, std::nullopt);
+  same.relabel(buffer, store, std::make_pair(high, high));
+  EXPECT_NEAR(buffer.rewards().flatten()[1].item<float>(), 1.0, 1e-5);
+}
+
+TEST(RewardScale, BufferStandardisesAndNoneKeepsTheModelsOwn) {
+  torch::manual_seed(4);
+  reward::NetSpec spec;
+  spec.image_size = 47;
+  reward::RewardEnsemble ensemble(spec, 8);
+  for (const std::string mode : {"buffer", "true", "none", "false"}) {
+    LoopSettings s = loop_settings_from(resolve_train_config({}, {"image_size=47", "reward_normalize=" + mode}));
+    rl::ReplayBuffer buffer(16, 1, 1);
+    StepStore store(16, 1, 47, FrameKeeping::Raw, any_env());
+    StepRewards rewards(s, 16, &ensemble);
+    auto raw = fill_steps(buffer, store, ensemble, 8, 47);
+    rewards.relabel(buffer, store, std::make_pair(0.0, 1.0));  // ignored by both
+    auto r = buffer.rewards().to(torch::kFloat64).flatten();
+    if (mode == "buffer" || mode == "true") {
+      EXPECT_NEAR(r.mean().item<double>(), 0.0, 1e-4) << mode;
+      EXPECT_NEAR(r.std().item<double>(), 1.0, 1e-4) << mode;
+    } else {
+      EXPECT_TRUE(torch::allclose(r, raw, 1e-5, 1e-6)) << mode;
+    }
+  }
+  EXPECT_EQ(error_of([] { resolve_train_config({}, {"method=rl-vlm-f", "reward_normalize=rated"}); }),
+            "reward_normalize=rated maps rating classes to 0 and 1: method=rl-vlm-f has preferences, not classes "
+            "(use buffer or none)");
 }
 
 }  // namespace

@@ -19,6 +19,7 @@
 
 #include "../teacher/fake_vlm.h"
 #include "erlvlm/core/error.h"
+#include "erlvlm/core/image.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/reward/dataset.h"
 #include "erlvlm/train/run_dir.h"
@@ -327,6 +328,23 @@ TEST(Train, CompressedFramesGiveTheSameRunAndSurviveResume) {
   train(resumed, tiny({"compress_frames=true"}), true);
   EXPECT_EQ(metrics_without_time(resumed), metrics_without_time(raw));
   EXPECT_EQ(lines_of(resumed / "ratings.jsonl"), lines_of(raw / "ratings.jsonl"));
+}
+
+// The teacher is shown frames re-rendered at full quality (shadows, lighting) while the reward
+// net fits the run's own fast frames: the same ratings (the synthetic teacher reads the state)
+// and the same run, but other pictures in images/.
+TEST(Train, TeacherFramesAtFullQualityLeaveTheRewardNetsFramesAlone) {
+  fs::path fast = scratch("teacher-fast"), full = scratch("teacher-full");
+  train(fast, tiny({}));
+  train(full, tiny({"teacher_render_quality=full"}));
+  EXPECT_EQ(metrics_without_time(full), metrics_without_time(fast));
+  EXPECT_EQ(lines_of(full / "ratings.jsonl"), lines_of(fast / "ratings.jsonl"));
+  const Image a = load_image((fast / "images/000000_00.png").string());
+  const Image b = load_image((full / "images/000000_00.png").string());
+  ASSERT_EQ(a.pixels.size(), b.pixels.size());
+  int64_t differ = 0;
+  for (size_t i = 0; i < a.pixels.size(); ++i) differ += std::abs(int(a.pixels[i]) - int(b.pixels[i])) > 16;
+  EXPECT_GT(differ, static_cast<int64_t>(a.pixels.size() / 20)) << "full quality should change the picture";
 }
 
 // reward_infer_precision=bf16 is in effect (the learned rewards differ from fp32's) and a killed
@@ -669,15 +687,19 @@ TEST(Presets, AreTheAuthors) {
     int64_t num_ratings, reward_batch, num_interact, max_feedback, epochs, fit_batch;
     double reward_lr;
     const char* description;
+    // The frames: ERL-VLM renders 224 px; RL-VLM-F cuts 300 px out of a 480 px render (soccer:
+    // resizes it), its train_PEBBLE.py.
+    int64_t image_size = 224, render_size = 0;
+    const char* crop = "";
   };
   const std::vector<Expected> table = {
       {"sweep-into", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the green cube so that it lies on the square hole"},
       {"drawer-open", "erl-vlm", 3, 50, 5000, 10000, 10, 512, 3e-4, "open the drawer"},
       {"soccer", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the soccer ball so that it lies inside the goal"},
       {"rl-vlm-f/sweep-into", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4,
-       "minimize the distance between the green cube and the hole"},
-      {"rl-vlm-f/drawer-open", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4, "open the drawer"},
-      {"rl-vlm-f/soccer", "rl-vlm-f", 3, 40, 4000, 20000, 5, 64, 1e-4, "move the soccer ball into the goal"},
+       "minimize the distance between the green cube and the hole", 300, 480, "100,100,300"},
+      {"rl-vlm-f/drawer-open", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4, "open the drawer", 300, 480, "100,100,300"},
+      {"rl-vlm-f/soccer", "rl-vlm-f", 3, 40, 4000, 20000, 5, 64, 1e-4, "move the soccer ball into the goal", 300, 480, ""},
   };
   for (const auto& e : table) {
     const Config c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + e.preset + ".yaml"}, {});
@@ -696,7 +718,10 @@ TEST(Presets, AreTheAuthors) {
     EXPECT_EQ(c.get_int("num_unsup_steps"), 9000);
     EXPECT_EQ(c.get_int("num_seed_steps"), 1000);
     EXPECT_EQ(c.get_int("query_pool_episodes"), 100);
-    EXPECT_EQ(c.get_int("image_size"), 224);
+    EXPECT_EQ(c.get_int("image_size"), e.image_size);
+    EXPECT_EQ(c.get_int("render_size"), e.render_size);
+    EXPECT_EQ(c.get_string("render_crop"), e.crop);
+    EXPECT_EQ(c.get_string("teacher_render_quality"), "full");  // the VLM sees the scene's shadows
     EXPECT_EQ(c.get_int("segment"), 1);
     EXPECT_DOUBLE_EQ(c.get_double("sac.lr"), 3e-4);
     EXPECT_DOUBLE_EQ(c.get_double("sac.alpha_lr"), 1e-4);

@@ -197,8 +197,7 @@ const StepResult& SawyerEnv::step(const std::vector<double>& action) {
 
 Image SawyerEnv::render() {
   if (!renderer_)
-    renderer_ = std::make_unique<Renderer>(sim_.m, options_.image_size, options_.image_size,
-                                           options_.render_quality, options_.camera);
+    renderer_ = std::make_unique<Renderer>(sim_.m, render_size(), render_size(), options_.render_quality, options_.camera);
   // Draw the current qpos (not the one-substep-stale kinematics the observation reads), so
   // that set_state() + render() reproduces the frame exactly. mj_kinematics re-normalises
   // quaternions in qpos and mocap_quat in place, which would change the next step in the
@@ -213,6 +212,8 @@ Image SawyerEnv::render() {
   Image image = renderer_->render(m, d);
   std::memcpy(d->qpos, render_scratch_.data(), m->nq * sizeof(double));
   std::memcpy(d->mocap_quat, render_scratch_.data() + m->nq, 4 * m->nmocap * sizeof(double));
+  if (!options_.crop.empty()) image = crop_square(image, options_.crop[0], options_.crop[1], options_.crop[2]);
+  if (image.width != options_.image_size) image = resize_image(image, options_.image_size, options_.image_size);
   return image;
 }
 

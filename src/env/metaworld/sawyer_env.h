@@ -14,6 +14,10 @@ struct SawyerOptions {
   StartMode start = StartMode::Fixed;
   std::string assets = "builtin";  // or "metaworld:DIR"
   int image_size = 224;
+  // RL-VLM-F's frames: render at render_size (0: image_size), cut the square crop {top, left,
+  // size} out of it (empty: none), then resize to image_size.
+  int render_size = 0;
+  std::vector<int> crop;
   RenderQuality render_quality = RenderQuality::fast();
   int max_episode_steps = 500;
   std::string camera;  // empty: the task's ERL-VLM camera
@@ -49,6 +53,7 @@ class SawyerEnv : public Env {
   const Space& reset_space() const { return task_->reset_space(options_.start); }
 
  private:
+  int render_size() const { return options_.render_size > 0 ? options_.render_size : options_.image_size; }
   void set_mocap_pose(const double* pos);
   void compute_observation(double* obs);
   void clip_observation(double* obs) const;

@@ -32,5 +32,7 @@ void save_png(const std::string& path, const Image& image);
 
 // Area-averaging when shrinking, bilinear when enlarging; a no-op copy at the same size.
 Image resize_image(const Image& image, int width, int height);
+// The square [top, top + size) x [left, left + size) of `image`; throws Error outside it.
+Image crop_square(const Image& image, int top, int left, int size);
 
 }  // namespace erlvlm

@@ -80,7 +80,7 @@ std::string canonical_task_name(const std::string& name);
 double task_progress_goal(const std::string& task);
 double episode_progress(double progress, double start, double goal);
 
-// Keys: task, init, assets, image_size, render_quality, max_episode_steps, camera.
+// Keys: task, init, assets, image_size, render_quality, render_size, render_crop, max_episode_steps, camera.
 ConfigSchema env_config_schema();
 std::unique_ptr<Env> make_env(const Config& config);
 
