@@ -33,8 +33,8 @@ find_package(Torch REQUIRED)
 # Modules, in dependency order (each may use only the ones before it). Each module's public
 # headers are in src/<module>/include/erlvlm/<module>/ and reach only the targets that link it,
 # so an include of a module not linked fails to compile:
-# core <- compute, env, teacher, data <- reward, similarity, rl <- train <- offline <- apps.
-foreach(module core compute env teacher data reward similarity rl train offline)
+# core <- compute, env, teacher, data <- reward, similarity, rl <- train <- offline, sweep <- apps.
+foreach(module core compute env teacher data reward similarity rl train offline sweep)
   add_subdirectory(src/${module})
 endforeach()
 

@@ -4,6 +4,7 @@
 #include <memory>
 
 #include "commands.h"
+#include "stop_signals.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/data/demonstrations.h"
 #include "erlvlm/offline/offline_train.h"
@@ -113,10 +114,12 @@ void run_train(const TrainArgs& a) {
     o.run_dir = a.run_dir;
   }
   const Config config = offline::resolve_offline_config(files, overrides);
+  o.should_stop = stop_on_signals();
   std::fprintf(stderr, "run directory: %s\n", o.run_dir.c_str());
   const train::TrainResult r = offline::run_offline_training(config, o);
   std::printf("trained %lld steps in %.0f s: final success rate %.2f; run in %s\n", static_cast<long long>(r.steps),
               r.wall_s, r.final_success, o.run_dir.c_str());
+  exit_if_stopped_by_signal(r, o.run_dir);
 }
 
 void register_train(CLI::App& offline_app) {

@@ -6,6 +6,7 @@
 #include <memory>
 
 #include "commands.h"
+#include "stop_signals.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/core/error.h"
 #include "erlvlm/train/run_dir.h"
@@ -48,11 +49,13 @@ void run_train(const TrainArgs& a) {
     o.run_dir = a.run_dir.empty() ? default_run_dir(a) : a.run_dir;
     return train::resolve_train_config(a.configs, a.overrides);
   }();
+  o.should_stop = stop_on_signals();
   std::fprintf(stderr, "run directory: %s\n", o.run_dir.c_str());
   auto r = train::run_training(config, o);
   std::printf("trained %lld steps in %.0f s: final success rate %.2f, %lld queries spent, %lld ratings; run in %s\n",
               static_cast<long long>(r.steps), r.wall_s, r.final_success, static_cast<long long>(r.queries_spent),
               static_cast<long long>(r.ratings), o.run_dir.c_str());
+  exit_if_stopped_by_signal(r, o.run_dir);
 }
 
 }  // namespace
@@ -96,7 +99,8 @@ void register_train_commands(CLI::App& app) {
   auto report_args = std::make_shared<std::pair<std::vector<std::string>, std::string>>();
   auto* rep = app.add_subcommand("report", "plot runs (gnuplot PNGs): success rate, ratings, learned reward");
   rep->add_option("runs", report_args->first,
-                  "run directories (several: grouped by task and method, mean and spread over seeds)")->required();
+                  "run directories or sweep directories (erlvlm sweep --out; several runs: grouped by task and method, "
+                  "mean and spread over seeds)")->required();
   rep->add_option("--out", report_args->second, "output folder (default FIRST_RUN/report)");
   rep->callback([report_args] {
     std::string out = report_args->second.empty() ? (fs::path(report_args->first[0]) / "report").string()

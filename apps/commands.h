@@ -10,5 +10,6 @@ void register_env_commands(CLI::App& app);     // cmd_env.cc: env list / rollout
 void register_teacher_commands(CLI::App& app);  // cmd_teacher.cc: rate / consistency / export-ratings
 void register_train_commands(CLI::App& app);    // cmd_train.cc: train / eval / report
 void register_offline_commands(CLI::App& app);  // cmd_offline.cc: offline rate / relabel / train
+void register_sweep_commands(CLI::App& app);    // cmd_sweep.cc: sweep / sweep status
 
 }  // namespace erlvlm::cli

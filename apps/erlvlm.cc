@@ -33,6 +33,7 @@ int main(int argc, char** argv) {
   erlvlm::cli::register_teacher_commands(app);
   erlvlm::cli::register_train_commands(app);
   erlvlm::cli::register_offline_commands(app);
+  erlvlm::cli::register_sweep_commands(app);
   try {
     erlvlm::cpu_level();  // an ERLVLM_CPU_LEVEL it does not know is an error before any work
     app.parse(argc, argv);

@@ -7,99 +7,118 @@
 #   noise      erl-vlm against rbrl on drawer-open-quick with the synthetic teacher right 100%,
 #              90% and 70% of the time (the claim: MAE makes the reward robust to noisy labels)
 #   paper      one paper-preset run per task, PAPER_STEPS steps at 224 px
-# Each run is SEEDS seeds (paper: seed 1), JOBS at a time. Resumable: a finished run is skipped,
-# a killed one resumes from its checkpoint. EXTRA is added to every run (a smoke test:
-# EXTRA="num_train_steps=4000" SEEDS=1 PARTS=methods). DRY_RUN=1 prints the runs' command lines only.
+#   similarity clip-score and roboclip on the quick presets, for each task whose model folder
+#              MODELS/clip-<task> or MODELS/roboclip-<task> exists (docs/SIMILARITY.md)
+# Each part is an `erlvlm sweep` (docs/SWEEPS.md) of SEEDS seeds (paper: seed 1), JOBS runs at a
+# time. Resumable: a finished run is skipped, a killed one resumes from its checkpoint. EXTRA
+# (key=value ...) is added to every run (a smoke test: EXTRA="num_train_steps=4000" SEEDS=1
+# PARTS=methods). DRY_RUN=1 prints the runs' command lines only.
 #   PARTS="methods noise" SEEDS="1 2 3 4 5" scripts/results.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ERLVLM=${ERLVLM:-build/apps/erlvlm}
 OUT=${OUT:-runs/results}
-PARTS=${PARTS:-"methods ablations noise paper"}
+PARTS=${PARTS:-"methods ablations noise paper similarity"}
+MODELS=${MODELS:-models}
 SEEDS=${SEEDS:-"1 2 3 4 5"}
 JOBS=${JOBS:-2}
 PAPER_STEPS=${PAPER_STEPS:-100000}
 EXTRA=${EXTRA:-}
 DRY_RUN=${DRY_RUN:-}
 
-# One command line per run: new, resumed, or nothing when its metrics reach its num_train_steps.
-# Arguments: run directory, report group, config file, overrides.
-run_line() {
-  local dir=$1 group=$2 config=$3
-  shift 3
-  if [ -f "$dir/config.yaml" ]; then
-    local want last
-    want=$(sed -n 's/^num_train_steps: *//p' "$dir/config.yaml")
-    last=$(tail -n 1 "$dir/metrics.csv" 2>/dev/null | cut -d, -f1)
-    [ "$last" = "$want" ] && return 0
-    echo "train --quiet --resume $dir"
-  else
-    echo "train --quiet --config $config --run-dir $dir report_group=\"$group\" $* $EXTRA"
+read -ra seed_list <<< "$SEEDS"
+read -ra extra <<< "$EXTRA"  # key=value words
+seeds="[$(IFS=,; echo "${seed_list[*]}")]"
+grids=$OUT/grids
+[ -n "$DRY_RUN" ] && grids=$(mktemp -d)  # a dry run writes nothing under OUT
+mkdir -p "$grids"
+failed=0
+
+# Runs a grid (read from stdin) as the sweep OUT/NAME, then reports it. Argument: NAME.
+sweep() {
+  local name=$1 grid=$grids/${1//\//-}.yaml
+  cat > "$grid"
+  if [ -n "$DRY_RUN" ]; then
+    "$ERLVLM" sweep --grid "$grid" --out "$OUT/$name" --jobs "$JOBS" --dry-run "${extra[@]}"
+    return 0
   fi
+  "$ERLVLM" sweep --grid "$grid" --out "$OUT/$name" --jobs "$JOBS" "${extra[@]}" || failed=1
+  "$ERLVLM" report "$OUT/$name" --out "$OUT/$name-report" >/dev/null || return 0
+  echo "== $OUT/$name"
+  cat "$OUT/$name-report/summary.csv"
 }
 
-lines_methods() {
+part_methods() {
   for task in sweep-into drawer-open soccer; do
-    for method in erl-vlm rbrl rl-vlm-f env-reward none; do
-      for seed in $SEEDS; do
-        run_line "$OUT/methods/$task/$method-s$seed" "$task $method" "configs/$task-quick.yaml" "method=$method seed=$seed"
-      done
-    done
+    sweep "methods/$task" <<EOF
+preset: configs/$task-quick.yaml
+grid:
+  method: [erl-vlm, rbrl, rl-vlm-f, env-reward, none]
+  seed: $seeds
+EOF
   done
 }
 
-lines_ablations() {
-  local c=configs/sweep-into-quick.yaml
-  for seed in $SEEDS; do
-    local d=$OUT/ablations/sweep-into
-    run_line "$d/erl-vlm-s$seed" "erl-vlm (n=3)" $c "seed=$seed"
-    run_line "$d/no-mae-s$seed" "no MAE (ce)" $c "reward_loss=ce seed=$seed"
-    run_line "$d/no-stratify-s$seed" "no stratified batches" $c "batch_stratify=false seed=$seed"
-    run_line "$d/label-smoothing-s$seed" "label smoothing (ce-ls)" $c "reward_loss=ce-ls seed=$seed"
-    run_line "$d/n2-s$seed" "n=2" $c "num_ratings=2 rating_labels=[Bad,Good] teacher.thresholds=[] seed=$seed"
-    run_line "$d/n4-s$seed" "n=4" $c \
-      "num_ratings=4 rating_labels=['Very Bad',Bad,Average,Good] teacher.thresholds=[0.1,0.5] seed=$seed"
-  done
+part_ablations() {
+  sweep ablations/sweep-into <<EOF
+preset: configs/sweep-into-quick.yaml
+grid:
+  variant:
+    - {name: erl-vlm, report_group: "erl-vlm (n=3)"}
+    - {name: no-mae, reward_loss: ce, report_group: "no MAE (ce)"}
+    - {name: no-stratify, batch_stratify: false, report_group: "no stratified batches"}
+    - {name: label-smoothing, reward_loss: ce-ls, report_group: "label smoothing (ce-ls)"}
+    - {name: n2, num_ratings: 2, rating_labels: [Bad, Good], teacher.thresholds: [], report_group: "n=2"}
+    - {name: n4, num_ratings: 4, rating_labels: ['Very Bad', Bad, Average, Good], teacher.thresholds: [0.1, 0.5],
+       report_group: "n=4"}
+  seed: $seeds
+EOF
 }
 
-lines_noise() {
+part_noise() {
+  local variants=""
   for acc in 1.0 0.9 0.7; do
     for method in erl-vlm rbrl; do
-      for seed in $SEEDS; do
-        run_line "$OUT/noise/drawer-open/$method-acc$acc-s$seed" "$method, teacher $acc" configs/drawer-open-quick.yaml \
-          "method=$method teacher.accuracy=$acc seed=$seed"
-      done
+      variants+="    - {name: $method-acc$acc, method: $method, teacher.accuracy: $acc, report_group: \"$method, teacher $acc\"}
+"
+    done
+  done
+  sweep noise/drawer-open <<EOF
+preset: configs/drawer-open-quick.yaml
+grid:
+  variant:
+$variants  seed: $seeds
+EOF
+}
+
+part_paper() {
+  sweep paper <<EOF
+preset: [configs/sweep-into.yaml, configs/drawer-open.yaml, configs/soccer.yaml]
+set: {num_train_steps: $PAPER_STEPS, seed: 1}
+EOF
+}
+
+# The paper's descriptions from the method's preset; the score as defined (reward_normalize=none).
+part_similarity() {
+  for task in sweep-into drawer-open soccer; do
+    for method in clip-score roboclip; do
+      local key=${method%-score} dir description
+      dir=$MODELS/${method%-score}-$task
+      if [ ! -f "$dir/model.yaml" ]; then
+        echo "results.sh: no $dir/model.yaml: $method on $task skipped (docs/SIMILARITY.md)" >&2
+        continue
+      fi
+      description=$(sed -n 's/^task_description: *\("[^"]*"\).*/\1/p' "configs/$method/$task.yaml")
+      sweep "similarity/$task-$method" <<EOF
+preset: configs/$task-quick.yaml
+grid:
+  seed: $seeds
+set: {method: $method, $key.model_dir: $(realpath "$dir"), task_description: $description, reward_normalize: none}
+EOF
     done
   done
 }
 
-lines_paper() {
-  for task in sweep-into drawer-open soccer; do
-    run_line "$OUT/paper/$task" "$task erl-vlm (paper preset)" "configs/$task.yaml" "num_train_steps=$PAPER_STEPS seed=1"
-  done
-}
-
-if [ -n "$DRY_RUN" ]; then
-  for part in $PARTS; do "lines_$part"; done
-  exit 0
-fi
-mkdir -p "$OUT"
-# -d '\n': each line is one command as written (xargs would strip its quotes otherwise).
-for part in $PARTS; do "lines_$part"; done | xargs -d '\n' -P "$JOBS" -I{} sh -c "\"$ERLVLM\" {}"
-
-report() {  # folder of runs -> its report and summary
-  local dir=$1
-  [ -d "$dir" ] || return 0
-  "$ERLVLM" report "$dir"/*/ --out "$dir/../$(basename "$dir")-report" >/dev/null
-  echo "== $dir"
-  cat "$dir/../$(basename "$dir")-report/summary.csv"
-}
-for part in $PARTS; do
-  case $part in
-    methods) for task in sweep-into drawer-open soccer; do report "$OUT/methods/$task"; done ;;
-    ablations) report "$OUT/ablations/sweep-into" ;;
-    noise) report "$OUT/noise/drawer-open" ;;
-    paper) [ -d "$OUT/paper" ] && "$ERLVLM" report "$OUT"/paper/*/ --out "$OUT/paper-report" >/dev/null &&
-      echo "== $OUT/paper" && cat "$OUT/paper-report/summary.csv" ;;
-  esac
-done
+for part in $PARTS; do "part_$part"; done
+[ -n "$DRY_RUN" ] && rm -rf "$grids"
+exit $failed

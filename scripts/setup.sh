@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Installs every Debian package erlvlm needs (idempotent; run as root or with sudo) and builds
-# the project in build/. Usage: scripts/setup.sh [--no-build]
+# the project in build/. Usage: scripts/setup.sh [--no-build] [--with-slurm]
+# --with-slurm also installs Slurm and munge for the sweep's Slurm test (CI does; the test skips
+# without them). Left out by default: Debian's packages set up cluster daemons on install.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -19,7 +21,17 @@ PACKAGES=(
   gnuplot-nox                                 # report plots
   pybind11-dev python3-dev python3-numpy      # the Python module (import erlvlm), for /usr/bin/python3
   python3-pytest                              # its tests
+  python3-torch python3-pil                   # similarity tests' TorchScript fixtures and bench_similarity's ViT
 )
+
+build=true
+for arg in "$@"; do
+  case "$arg" in
+    --no-build) build=false ;;
+    --with-slurm) PACKAGES+=(slurm-wlm munge) ;;  # the Slurm backend's test: a local single-node Slurm
+    *) echo "setup: unknown option $arg (--no-build, --with-slurm)" >&2; exit 2 ;;
+  esac
+done
 
 missing=()
 for p in "${PACKAGES[@]}"; do
@@ -39,7 +51,7 @@ if [ -e "$blas" ] && command -v update-alternatives >/dev/null; then
   update-alternatives --set libblas.so.3-x86_64-linux-gnu "$blas" >/dev/null 2>&1 || true
 fi
 
-[ "${1:-}" = "--no-build" ] && exit 0
+[ "$build" = false ] && exit 0
 cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release
 # Torch translation units need ~1.5 GB each; 2 jobs fit the smallest machines we support.
 cmake --build build -j "${ERLVLM_BUILD_JOBS:-$(nproc)}"

@@ -1,5 +1,5 @@
 # The modules' dependency rule as a test: a module's sources and public headers include only
-# headers of the modules it may use (core <- compute, env, teacher, data <- reward, similarity, rl <- train <- offline).
+# headers of the modules it may use (core <- compute, env, teacher, data <- reward, similarity, rl <- train <- offline, sweep).
 # Run: cmake -DSOURCE_DIR=<repo> -P check_layering.cmake
 cmake_policy(SET CMP0057 NEW)
 set(allowed_core core)
@@ -12,9 +12,10 @@ set(allowed_rl core compute rl)
 set(allowed_data core data)
 set(allowed_train core compute env teacher reward similarity rl train)
 set(allowed_offline core compute env teacher data reward similarity rl train offline)
+set(allowed_sweep core train sweep)
 
 set(problems "")
-foreach(module core compute env teacher data reward similarity rl train offline)
+foreach(module core compute env teacher data reward similarity rl train offline sweep)
   # Sources, private headers and public ones (src/<module>/include/erlvlm/<module>/).
   file(GLOB_RECURSE files "${SOURCE_DIR}/src/${module}/*.h" "${SOURCE_DIR}/src/${module}/*.cc")
   foreach(f ${files})

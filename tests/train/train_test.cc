@@ -830,6 +830,35 @@ TEST(Train, ARunWritesOnlyIntoItsOwnFolder) {
   expect_error([&] { train(dir, tiny({"seed=6", "num_train_steps=400"}), true); }, "seed");
 }
 
+// SIGTERM (Slurm's preemption, scancel) and SIGUSR1 (the sweep script's time-limit warning)
+// stop a run at its episode's end with a checkpoint and exit 128 + the signal; a resume goes on.
+TEST(TrainCli, ATermSignalSavesACheckpointAndTheRunResumes) {
+  for (const int sig : {SIGTERM, SIGUSR1}) {
+    fs::path dir = scratch(sig == SIGTERM ? "signal-term" : "signal-usr1");
+    std::vector<std::string> args = {erlvlm_binary(), "train", "--config", std::string(ERLVLM_SOURCE_DIR) + "/configs/quick.yaml",
+                                     "--run-dir", dir.string()};
+    for (auto& o : tiny({"method=env-reward", "num_train_steps=100000", "replay_capacity=2000"})) args.push_back(o);
+    const pid_t pid = spawn_quietly(args);
+    // Signalled once the first evaluation is written (the loop is well under way).
+    for (int i = 0; i < 600 && lines_of(dir / "metrics.csv").size() < 2; ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    ASSERT_GE(lines_of(dir / "metrics.csv").size(), 2u);
+    kill(pid, sig);
+    int status = 0;
+    waitpid(pid, &status, 0);
+    ASSERT_TRUE(WIFEXITED(status));
+    EXPECT_EQ(WEXITSTATUS(status), 128 + sig);
+    const auto state = nlohmann::json::parse(read_file((dir / "checkpoints/latest/state.json").string()));
+    const int64_t stopped_at = state["step"].get<int64_t>();
+    EXPECT_GT(stopped_at, 0);
+    EXPECT_EQ(stopped_at % 50, 0) << "a checkpoint at an episode's end (50-step episodes)";
+    const std::string resume = erlvlm_binary() + " train --quiet --resume " + dir.string() +
+                               " num_train_steps=" + std::to_string(stopped_at + 100) + " > /dev/null 2>&1";
+    EXPECT_EQ(WEXITSTATUS(std::system(resume.c_str())), 0);
+    EXPECT_EQ(nlohmann::json::parse(read_file((dir / "checkpoints/latest/state.json").string()))["step"], stopped_at + 100);
+  }
+}
+
 // A damaged checkpoint, or an evaluation asked for no episodes, is one line naming what is wrong.
 TEST(TrainCli, ADamagedCheckpointOrABadEpisodeCountIsOneLine) {
   fs::path dir = scratch("damaged");
