@@ -176,8 +176,9 @@ std::string status_of(const fs::path& out, const std::string& run_name) {
 
 // Two runs as an array; one task cancelled (scancel) once its run has a checkpoint; the sweep
 // submitted again takes only that run, which resumes and finishes.
+// Long enough (tens of seconds) that the cancel lands while the run is under way.
 TEST_F(LocalSlurm, ACancelledTaskResumesWhenTheSweepIsSubmittedAgain) {
-  const auto sweep = testing::tiny_sweep("slurm-sweep", "{num_train_steps: 600}");
+  const auto sweep = testing::tiny_sweep("slurm-sweep", "{num_train_steps: 4000}");
   const fs::path &work = sweep.dir, &grid = sweep.grid, &out = sweep.out;
   const std::string submit = erlvlm_binary() + " sweep --backend slurm --grid " + grid.string() + " --out " + out.string() +
                              " --cpus-per-task 1";
@@ -201,7 +202,7 @@ TEST_F(LocalSlurm, ACancelledTaskResumesWhenTheSweepIsSubmittedAgain) {
   EXPECT_EQ(lines_of(out / "slurm" / "sweep-2.tasks"), std::vector<std::string>{"0 tiny__seed=2"});
   ASSERT_TRUE(wait_for([&] { return status_of(out, "tiny__seed=2").find(" done ") != std::string::npos; }))
       << status_of(out, "tiny__seed=2") << "\n" << read_file((out / "logs/tiny__seed=2.log").string());
-  EXPECT_NE(status_of(out, "tiny__seed=2").find("step 600/600"), std::string::npos);
+  EXPECT_NE(status_of(out, "tiny__seed=2").find("step 4000/4000"), std::string::npos);
   const std::string log = read_file((out / "logs/tiny__seed=2.log").string());
   EXPECT_NE(log.find("train --quiet --resume " + victim.string()), std::string::npos) << log;
   // Nothing left: a third submission submits nothing.
@@ -211,7 +212,7 @@ TEST_F(LocalSlurm, ACancelledTaskResumesWhenTheSweepIsSubmittedAgain) {
 // What Slurm does near a task's time limit (--signal=B:USR1@120), done by hand: the batch
 // script gets USR1, stops its run and requeues itself; the task starts again and resumes.
 TEST_F(LocalSlurm, ATaskWarnedOfItsTimeLimitRequeuesItselfAndResumes) {
-  const auto sweep = testing::tiny_sweep("slurm-requeue", "{num_train_steps: 600}");
+  const auto sweep = testing::tiny_sweep("slurm-requeue", "{num_train_steps: 4000}");
   const fs::path &work = sweep.dir, &out = sweep.out;
   const auto first = run(erlvlm_binary() + " sweep --backend slurm --grid " + sweep.grid.string() + " --out " + out.string(), work);
   ASSERT_EQ(first.code, 0) << first.out << first.err;
