@@ -6,7 +6,7 @@ extends: ../drawer-open.yaml
 method: clip-score
 # The frames RL-VLM-F scored (its train_PEBBLE.py): a 480 px render, the central 300 px.
 render_size: 480
-render_crop: "100,100,300"
+render_crop: [100, 100, 300]
 image_size: 300
 task_description: "The drawer is opened."   # the paper's table "Task descriptions for CLIP Score"
 clip:

@@ -6,7 +6,7 @@ method: rl-vlm-f
 # RL-VLM-F's frames (its train_PEBBLE.py): a 480 px render, the central 300 px cut out; the VLM
 # and the reward CNN see the same image.
 render_size: 480
-render_crop: "100,100,300"
+render_crop: [100, 100, 300]
 image_size: 300
 # RL-VLM-F's goal sentence: its pairwise prompt reads "The goal is to {task}."
 task_description: "minimize the distance between the green cube and the hole"

@@ -1,8 +1,7 @@
 #include "erlvlm/env/env.h"
 
 #include <algorithm>
-#include <cstdlib>
-#include <sstream>
+#include <cmath>
 
 #include "erlvlm/core/error.h"
 #include "metaworld/sawyer_env.h"
@@ -71,31 +70,28 @@ ConfigSchema env_config_schema() {
       .add_string("render_quality", "fast", "fast (no shadows, multisampling or reflections) or full (as the scene XML says)",
                   {"fast", "full"})
       .add_int("render_size", 0, "render at this size, then crop and resize to image_size (0: render at image_size)")
-      .add_string("render_crop", "",
-                  "TOP,LEFT,SIZE: the square cut out of the render_size frame before the resize "
-                  "(RL-VLM-F's 300 px crop of a 480 px frame: 100,100,300); empty: none")
+      .add_double_list("render_crop", {},
+                       "[TOP, LEFT, SIZE]: the square cut out of the render_size frame before the resize "
+                       "(RL-VLM-F's 300 px crop of a 480 px frame: [100, 100, 300]); empty: none")
       .add_int("max_episode_steps", 500, "steps per episode (truncation)")
       .add_string("camera", "", "camera name; empty: the task's ERL-VLM camera (<task>-v2)");
   return schema;
 }
 
 namespace {
-// "TOP,LEFT,SIZE" inside a frame of `frame` pixels a side, or empty.
-std::vector<int> crop_from(const std::string& text, int64_t frame) {
-  if (text.empty()) return {};
+// [TOP, LEFT, SIZE] in whole pixels inside a frame of `frame` pixels a side, or empty.
+std::vector<int> crop_from(const std::vector<double>& box, int64_t frame) {
+  if (box.empty()) return {};
   std::vector<int> v;
-  std::stringstream in(text);
-  std::string part;
-  while (std::getline(in, part, ',')) {
-    char* end = nullptr;
-    const long x = std::strtol(part.c_str(), &end, 10);
-    if (part.empty() || *end != '\0' || x < 0 || x > 4096)
-      throw Error("render_crop must be TOP,LEFT,SIZE (whole pixels), got \"" + text + "\"");
+  for (double x : box) {
+    if (x != std::floor(x) || x < 0 || x > 4096) break;
     v.push_back(static_cast<int>(x));
   }
-  if (v.size() != 3 || v[2] < 1) throw Error("render_crop must be TOP,LEFT,SIZE (whole pixels), got \"" + text + "\"");
+  if (v.size() != 3 || box.size() != 3 || v[2] < 1)
+    throw Error("render_crop must be [TOP, LEFT, SIZE] in whole pixels, SIZE >= 1");
   if (v[0] + v[2] > frame || v[1] + v[2] > frame)
-    throw Error("render_crop " + text + " lies outside the " + std::to_string(frame) + " px frame (render_size)");
+    throw Error("render_crop [" + std::to_string(v[0]) + ", " + std::to_string(v[1]) + ", " + std::to_string(v[2]) +
+                "] lies outside the " + std::to_string(frame) + " px frame (render_size)");
   return v;
 }
 }  // namespace
@@ -112,7 +108,7 @@ std::unique_ptr<Env> make_env(const Config& config) {
   const int64_t render = config.get_int("render_size");
   if (render < 0 || render > 4096) throw Error("render_size must be in 0..4096, got " + std::to_string(render));
   options.render_size = static_cast<int>(render);
-  options.crop = crop_from(config.get_string("render_crop"), render > 0 ? render : size);
+  options.crop = crop_from(config.get_double_list("render_crop"), render > 0 ? render : size);
   const int64_t steps = config.get_int("max_episode_steps");
   if (steps < 1 || steps > 1000000) throw Error("max_episode_steps must be in 1..1000000, got " + std::to_string(steps));
   options.max_episode_steps = static_cast<int>(steps);

@@ -193,13 +193,13 @@ TEST(RenderQuality, FullQualityDiffersFromFast) {
 TEST(RenderCrop, AFrameIsTheCropOfTheLargerRenderResized) {
   ERLVLM_SKIP_WITHOUT_RENDERING();
   auto whole = make_test_env({"sweep-into", "builtin"}, {"image_size=96"});
-  auto cropped = make_test_env({"sweep-into", "builtin"}, {"image_size=24", "render_size=96", "render_crop=20,30,48"});
+  auto cropped = make_test_env({"sweep-into", "builtin"}, {"image_size=24", "render_size=96", "render_crop=[20, 30, 48]"});
   whole->reset(0);
   cropped->reset(0);
   const Image got = cropped->render();
   EXPECT_EQ(got.width, 24);
   EXPECT_EQ(got.pixels, resize_image(crop_square(whole->render(), 20, 30, 48), 24, 24).pixels);
-  for (const char* bad : {"render_crop=60,0,48", "render_crop=1,2", "render_crop=a,b,c"}) {
+  for (const char* bad : {"render_crop=[60, 0, 48]", "render_crop=[1, 2]", "render_crop=[1.5, 2, 3]"}) {
     try {
       make_test_env({"sweep-into", "builtin"}, {"image_size=24", "render_size=96", bad});
       ADD_FAILURE() << bad << " was accepted";

@@ -690,16 +690,16 @@ TEST(Presets, AreTheAuthors) {
     // The frames: ERL-VLM renders 224 px; RL-VLM-F cuts 300 px out of a 480 px render (soccer:
     // resizes it), its train_PEBBLE.py.
     int64_t image_size = 224, render_size = 0;
-    const char* crop = "";
+    std::vector<double> crop = {};
   };
   const std::vector<Expected> table = {
       {"sweep-into", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the green cube so that it lies on the square hole"},
       {"drawer-open", "erl-vlm", 3, 50, 5000, 10000, 10, 512, 3e-4, "open the drawer"},
       {"soccer", "erl-vlm", 2, 50, 5000, 10000, 10, 512, 3e-4, "place the soccer ball so that it lies inside the goal"},
       {"rl-vlm-f/sweep-into", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4,
-       "minimize the distance between the green cube and the hole", 300, 480, "100,100,300"},
-      {"rl-vlm-f/drawer-open", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4, "open the drawer", 300, 480, "100,100,300"},
-      {"rl-vlm-f/soccer", "rl-vlm-f", 3, 40, 4000, 20000, 5, 64, 1e-4, "move the soccer ball into the goal", 300, 480, ""},
+       "minimize the distance between the green cube and the hole", 300, 480, {100, 100, 300}},
+      {"rl-vlm-f/drawer-open", "rl-vlm-f", 3, 40, 4000, 20000, 10, 64, 3e-4, "open the drawer", 300, 480, {100, 100, 300}},
+      {"rl-vlm-f/soccer", "rl-vlm-f", 3, 40, 4000, 20000, 5, 64, 1e-4, "move the soccer ball into the goal", 300, 480, {}},
   };
   for (const auto& e : table) {
     const Config c = resolve_train_config({std::string(ERLVLM_SOURCE_DIR) + "/configs/" + e.preset + ".yaml"}, {});
@@ -720,7 +720,7 @@ TEST(Presets, AreTheAuthors) {
     EXPECT_EQ(c.get_int("query_pool_episodes"), 100);
     EXPECT_EQ(c.get_int("image_size"), e.image_size);
     EXPECT_EQ(c.get_int("render_size"), e.render_size);
-    EXPECT_EQ(c.get_string("render_crop"), e.crop);
+    EXPECT_EQ(c.get_double_list("render_crop"), e.crop);
     EXPECT_EQ(c.get_string("teacher_render_quality"), "full");  // the VLM sees the scene's shadows
     EXPECT_EQ(c.get_int("segment"), 1);
     EXPECT_DOUBLE_EQ(c.get_double("sac.lr"), 3e-4);
