@@ -1,7 +1,9 @@
 // The local backend end to end on tiny real training runs: a sweep killed in the middle of a
 // run, then run again, skips the finished run and resumes the killed one.
 #include <gtest/gtest.h>
+#include <fcntl.h>
 #include <signal.h>
+#include <sys/file.h>
 #include <unistd.h>
 
 #include <chrono>
@@ -16,6 +18,20 @@ namespace fs = std::filesystem;
 using testing::erlvlm_binary;
 using testing::lines_of;
 using testing::scratch;
+
+// Waits until no process holds the run directory's lock: SIGKILL lands asynchronously, and the
+// killed group's train process (a child of the sweep, not of the test) may still be exiting.
+bool wait_until_unlocked(const fs::path& dir, std::chrono::seconds limit) {
+  for (const auto deadline = std::chrono::steady_clock::now() + limit; std::chrono::steady_clock::now() < deadline;) {
+    const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    if (fd < 0) return false;
+    const bool free = ::flock(fd, LOCK_SH | LOCK_NB) == 0;
+    ::close(fd);
+    if (free) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  }
+  return false;
+}
 
 std::string last_step(const fs::path& run) {
   const auto rows = lines_of(run / "metrics.csv");
@@ -52,6 +68,7 @@ TEST(SweepLocal, ARerunSkipsFinishedRunsAndResumesAKilledOne) {
   ASSERT_FALSE(exited) << "the sweep ended before it could be killed (exit " << WEXITSTATUS(status) << ")";
   kill(-pid, SIGKILL);
   waitpid(pid, &status, 0);
+  ASSERT_TRUE(wait_until_unlocked(second, std::chrono::seconds(60))) << "the killed run's process still holds its lock";
   ASSERT_EQ(last_step(first), "300");
   ASSERT_NE(last_step(second), "300") << "the second run finished before it was killed";
 
