@@ -143,6 +143,10 @@ ConfigSchema teacher_config_schema() {
       .add_double("teacher.consistency", 0.5,
                   "synthetic: share of the perception error's variance fixed per image; the rest "
                   "is drawn anew in each rate/compare call (a VLM's run-to-run variation)")
+      .add_double("teacher.latency_s", 0.0,
+                  "synthetic: seconds each query takes to answer, teacher.concurrency at a time: a "
+                  "stand-in for a VLM's response time (a Gemini rating is two requests of 2-5 s), "
+                  "to plan async_feedback; the answers are the same")
       .add_int("teacher.trial", 0,
                "synthetic: index of the first rate/compare call (each call advances it); with "
                "teacher.seed it fixes the per-call part of the error")

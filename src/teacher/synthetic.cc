@@ -1,9 +1,11 @@
 // The synthetic teacher: the true class from ground truth, perceived through an image-seeded
 // error model (docs/TEACHERS.md, "Synthetic teacher").
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <mutex>
 #include <random>
+#include <thread>
 
 #include "erlvlm/core/error.h"
 #include "internal.h"
@@ -71,6 +73,9 @@ class SyntheticTeacher : public Teacher {
       throw Error("teacher.noise applies to teacher.label_from=progress only (return bins are RbRL's "
                   "ground truth; give teacher.accuracy for noisy bins)");
     read_legacy_noise(c, n);
+    latency_s_ = c.get_double("teacher.latency_s");
+    concurrency_ = std::max<int64_t>(1, c.get_int("teacher.concurrency"));
+    if (!(latency_s_ >= 0)) throw Error("teacher.latency_s must be >= 0, got " + format_number(latency_s_));
   }
 
   std::string name() const override {
@@ -129,6 +134,7 @@ class SyntheticTeacher : public Teacher {
       set(a, ratings);
     }
     if (progress_ && !segments.empty()) progress_(segments.size(), segments.size());
+    wait_as_a_vlm(segments.size());
     return out;
   }
 
@@ -162,10 +168,18 @@ class SyntheticTeacher : public Teacher {
       }
       out[i].preference = truth;
     }
+    wait_as_a_vlm(first.size());
     return out;
   }
 
  private:
+  // teacher.latency_s: the time a VLM would take for `queries`, concurrency at a time.
+  void wait_as_a_vlm(size_t queries) const {
+    if (latency_s_ <= 0 || queries == 0) return;
+    const auto rounds = (static_cast<int64_t>(queries) + concurrency_ - 1) / concurrency_;
+    std::this_thread::sleep_for(std::chrono::duration<double>(latency_s_ * static_cast<double>(rounds)));
+  }
+
   void read_thresholds(const Config& c, int n) {
     // n-2 cut points split the unsolved frames into the classes below the top; a list of n-1
     // (the form before the top class meant success) is read as its first n-2.
@@ -263,6 +277,8 @@ class SyntheticTeacher : public Teacher {
   std::mt19937_64 rng_;  // the legacy per-query model only
   bool from_return_ = false, legacy_ = false;
   double noise_ = 0, margin_ = 0.5, consistency_ = 1;
+  double latency_s_ = 0;
+  int64_t concurrency_ = 1;
   std::vector<double> thresholds_, return_range_;
   std::vector<std::vector<double>> rows_;
   mutable std::mutex mutex_;

@@ -80,6 +80,7 @@ Feedback::Feedback(const Config& config, const LoopSettings& settings, const Run
   gt.set("teacher.accuracy", "1.0", "ground truth");
   gt.set("teacher.confusion", "[]", "ground truth");
   gt.set("teacher.noise", "0", "ground truth");
+  gt.set("teacher.latency_s", "0", "ground truth");
   truth_ = teacher::make_teacher(gt);
   if (config_.get_string("teacher_render_quality") == "full" && config_.get_string("render_quality") != "full") {
     Config full = config_;
@@ -134,33 +135,97 @@ bool Feedback::count_answer(const Answer& a) {
   return false;
 }
 
-json Feedback::keep_segment(const teacher::Segment& seg, int64_t end, int64_t row, const std::string& tag,
+json Feedback::keep_segment(const teacher::Segment& seg, const torch::Tensor& own, int64_t row, const std::string& tag,
                            torch::Tensor& dest) {
-  const int64_t H = settings_.segment, frame_bytes = store_.frame_bytes();
-  const auto slots = segment_slots(end);
   json paths = json::array();
-  for (int64_t h = 0; h < H; ++h) {
+  for (int64_t h = 0; h < settings_.segment; ++h) {
     char name[64];
     std::snprintf(name, sizeof name, "images/%06lld_%s%02lld.png", static_cast<long long>(row), tag.c_str(),
                   static_cast<long long>(h));
     save_png((run_.root() / name).string(), seg.frames[h]);
     paths.push_back(name);
-    store_.frame(slots[h], dest.data_ptr<uint8_t>() + (row * H + h) * frame_bytes);
   }
+  dest[row].copy_(own);
   return paths;
 }
 
-void Feedback::run_session(int64_t step, int64_t stored_steps, int64_t finished_episodes) {
-  const int64_t ask = settings_.schedule.queries_to_ask(queries_spent_);
-  if (ask <= 0) return;
+torch::Tensor Feedback::own_frames(const std::vector<int64_t>& ends) const {
+  const int64_t H = settings_.segment, S = settings_.image_size, frame_bytes = store_.frame_bytes();
+  auto out = torch::empty({static_cast<int64_t>(ends.size()), H, 3, S, S}, torch::kUInt8);
+  uint8_t* p = out.data_ptr<uint8_t>();
+  for (const int64_t end : ends)
+    for (const int64_t slot : segment_slots(end)) store_.frame(slot, p), p += frame_bytes;
+  return out;
+}
+
+std::unique_ptr<Feedback::Asked> Feedback::ask(int64_t step, int64_t stored_steps, int64_t finished_episodes) {
+  const int64_t queries = settings_.schedule.queries_to_ask(queries_spent_);
+  if (queries <= 0) return nullptr;
   const QueryPool pool{settings_.segment, settings_.query_pool_episodes};
-  const int64_t segments = settings_.preferences() ? 2 * ask : ask;
-  const auto ends = sample_segment_ends(store_, stored_steps, finished_episodes, pool, segments, sample_rng_);
-  if (settings_.preferences())
-    preference_session(step, ends);
+  const bool pairs = settings_.preferences();
+  const auto ends = sample_segment_ends(store_, stored_steps, finished_episodes, pool, pairs ? 2 * queries : queries,
+                                        sample_rng_);
+  auto a = std::make_unique<Asked>();
+  a->step = step;
+  // Pairs are (ends[2i], ends[2i + 1]).
+  std::vector<int64_t> first_ends, second_ends;
+  for (size_t i = 0; i < ends.size(); ++i) (pairs && i % 2 ? second_ends : first_ends).push_back(ends[i]);
+  for (auto e : first_ends) a->first.push_back(segment_at(e));
+  for (auto e : second_ends) a->second.push_back(segment_at(e));
+  a->own_first = own_frames(first_ends);
+  if (pairs) a->own_second = own_frames(second_ends);
+  a->teacher = &teacher_for_session(a->synthetic);
+  a->asked_at = std::chrono::steady_clock::now();
+  return a;
+}
+
+void Feedback::answer(Asked& a, bool preferences) {
+  if (preferences)
+    a.preferences = a.teacher->compare(a.first, a.second);
   else
-    rating_session(step, ends);
+    a.ratings = a.teacher->rate(a.first);
+  a.answer_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - a.asked_at).count();
+}
+
+void Feedback::keep(Asked& a) {
+  if (settings_.preferences())
+    keep_preferences(a);
+  else
+    keep_ratings(a);
   ++sessions_;
+}
+
+void Feedback::run_session(int64_t step, int64_t stored_steps, int64_t finished_episodes) {
+  auto a = ask(step, stored_steps, finished_episodes);
+  if (!a) return;
+  answer(*a, settings_.preferences());
+  keep(*a);
+}
+
+bool Feedback::start_session(int64_t step, int64_t stored_steps, int64_t finished_episodes) {
+  if (asked_) throw Error("internal: a feedback session is already in flight");
+  asked_ = ask(step, stored_steps, finished_episodes);
+  if (!asked_) return false;
+  Asked* a = asked_.get();
+  const bool preferences = settings_.preferences();
+  answering_ = std::async(std::launch::async, [a, preferences] { answer(*a, preferences); });
+  return true;
+}
+
+bool Feedback::session_answered() const {
+  return asked_ && answering_.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
+}
+
+double Feedback::finish_session() {
+  if (!asked_) throw Error("internal: no feedback session in flight");
+  const std::unique_ptr<Asked> a = std::move(asked_);
+  answering_.get();
+  keep(*a);
+  return a->answer_s;
+}
+
+Feedback::~Feedback() {
+  if (answering_.valid()) answering_.wait();
 }
 
 template <typename Answer, typename Describe>
@@ -180,20 +245,16 @@ void Feedback::keep_answers(const std::vector<Answer>& answers, int64_t step, co
   check_usable_answers(answers, step);
 }
 
-void Feedback::rating_session(int64_t step, const std::vector<int64_t>& ends) {
-  std::vector<teacher::Segment> segs;
-  for (auto e : ends) segs.push_back(segment_at(e));
-  std::unique_ptr<teacher::Teacher> synthetic;
-  teacher::Teacher& t = teacher_for_session(synthetic);
-  const auto answers = t.rate(segs);
-  const auto truths = truth_->rate(segs);
-  keep_answers(answers, step, run_.ratings(), [&](size_t i, int64_t row, json& j) {
+void Feedback::keep_ratings(Asked& a) {
+  const auto truths = truth_->rate(a.first);
+  const auto& answers = a.ratings;
+  keep_answers(answers, a.step, run_.ratings(), [&](size_t i, int64_t row, json& j) {
     const int rating = *answers[i].rating;
-    j["frames"] = keep_segment(segs[i], ends[i], row, "", frames_);
+    j["frames"] = keep_segment(a.first[i], a.own_first[i], row, "", frames_);
     j["rating"] = rating;
-    j["teacher"] = t.name();
+    j["teacher"] = a.teacher->name();
     if (!answers[i].analysis().empty()) j["text"] = answers[i].analysis();
-    j["progress"] = segs[i].progress.back();
+    j["progress"] = a.first[i].progress.back();
     if (truths[i].ok()) {
       j["true_rating"] = *truths[i].rating;
       ++truth_total_;
@@ -203,24 +264,17 @@ void Feedback::rating_session(int64_t step, const std::vector<int64_t>& ends) {
   });
 }
 
-void Feedback::preference_session(int64_t step, const std::vector<int64_t>& ends) {
-  std::vector<teacher::Segment> first, second;
-  for (size_t i = 0; i + 1 < ends.size(); i += 2) {
-    first.push_back(segment_at(ends[i]));
-    second.push_back(segment_at(ends[i + 1]));
-  }
-  std::unique_ptr<teacher::Teacher> synthetic;
-  teacher::Teacher& t = teacher_for_session(synthetic);
-  const auto answers = t.compare(first, second);
+void Feedback::keep_preferences(Asked& a) {
   // Ground truth: the higher final progress (success first), as the synthetic teacher.
   const auto score = [](const teacher::Segment& s) { return s.success.back() ? 2.0 : s.progress.back(); };
-  keep_answers(answers, step, run_.preferences(), [&](size_t i, int64_t row, json& j) {
+  const auto& answers = a.preferences;
+  keep_answers(answers, a.step, run_.preferences(), [&](size_t i, int64_t row, json& j) {
     const int preference = *answers[i].preference;
-    j["frames_a"] = keep_segment(first[i], ends[2 * i], row, "a", frames_);
-    j["frames_b"] = keep_segment(second[i], ends[2 * i + 1], row, "b", second_frames_);
+    j["frames_a"] = keep_segment(a.first[i], a.own_first[i], row, "a", frames_);
+    j["frames_b"] = keep_segment(a.second[i], a.own_second[i], row, "b", second_frames_);
     j["preference"] = preference;
-    j["teacher"] = t.name();
-    const double sa = score(first[i]), sb = score(second[i]);
+    j["teacher"] = a.teacher->name();
+    const double sa = score(a.first[i]), sb = score(a.second[i]);
     const int truth = sa == sb ? -1 : (sa > sb ? 0 : 1);
     j["true_preference"] = truth;
     if (truth >= 0 && preference >= 0) {

@@ -5,9 +5,11 @@
 // the fits), and the reward fit on the whole dataset.
 #include <torch/torch.h>
 
+#include <chrono>
+#include <future>
 #include <map>
-#include <optional>
 #include <memory>
+#include <optional>
 #include <random>
 #include <string>
 #include <vector>
@@ -46,10 +48,25 @@ class Feedback {
   Feedback(const Config& config, const LoopSettings& settings, const RunDir& run, StepStore& store,
            reward::RewardEnsemble& ensemble);
 
+  Feedback(const Feedback&) = delete;
+  Feedback& operator=(const Feedback&) = delete;
+  ~Feedback();  // waits for a session still being answered in the background
+
   // One session at `step`: up to reward_batch queries from the query pool (fewer when the budget
   // runs out); every usable answer is written to the run directory, then kept for the fits.
   // After max_empty_sessions sessions in a row without a usable answer it throws Error.
   void run_session(int64_t step, int64_t stored_steps, int64_t finished_episodes);
+
+  // async_feedback: the same session with the teacher's answers got in the background. Its
+  // segments are taken now; finish_session keeps the answers as run_session does. One session
+  // at a time; false when there was nothing to ask (the budget is spent).
+  bool start_session(int64_t step, int64_t stored_steps, int64_t finished_episodes);
+  bool session_in_flight() const { return asked_ != nullptr; }
+  bool session_answered() const;  // in flight and every answer is in
+  int64_t session_asked_step() const { return asked_ ? asked_->step : -1; }
+  // Waits for the session in flight (rethrowing the teacher's error), then keeps its answers;
+  // the seconds from asking to the last answer.
+  double finish_session();
   // Fits the reward on the whole dataset (seeded by the session); the passes it ran (0: nothing
   // to learn from yet).
   int64_t fit();
@@ -82,8 +99,29 @@ class Feedback {
   void restore_budget_used();
 
  private:
-  void rating_session(int64_t step, const std::vector<int64_t>& ends);
-  void preference_session(int64_t step, const std::vector<int64_t>& ends);
+  // A session from asking to keeping: the segments as the teacher sees them, the run's own
+  // frames of them (taken when asked: the buffer may overwrite their slots before the answers
+  // come), and the answers.
+  struct Asked {
+    int64_t step = 0;
+    std::vector<teacher::Segment> first, second;  // second: rl-vlm-f's pairs
+    torch::Tensor own_first, own_second;          // [n, H, 3, S, S]
+    std::unique_ptr<teacher::Teacher> synthetic;
+    teacher::Teacher* teacher = nullptr;
+    std::vector<teacher::RatingAnswer> ratings;
+    std::vector<teacher::PreferenceAnswer> preferences;
+    std::chrono::steady_clock::time_point asked_at;
+    double answer_s = 0;
+  };
+  // Null when nothing is left to ask.
+  std::unique_ptr<Asked> ask(int64_t step, int64_t stored_steps, int64_t finished_episodes);
+  // The teacher's call: on the loop's thread, or (async_feedback) on a thread of its own.
+  static void answer(Asked& a, bool preferences);
+  void keep(Asked& a);
+  void keep_ratings(Asked& a);
+  void keep_preferences(Asked& a);
+  // The run's frames of the segments ending at `ends` [n, H, 3, S, S].
+  torch::Tensor own_frames(const std::vector<int64_t>& ends) const;
   // The segment ending at `end_slot` as the teacher sees it (teacher_render_quality).
   teacher::Segment segment_at(int64_t end_slot);
   // The VLM teacher, or a synthetic one seeded for this session (kept in `synthetic`).
@@ -99,8 +137,8 @@ class Feedback {
   template <typename Answer>
   void check_usable_answers(const std::vector<Answer>& answers, int64_t step);
   // Writes the frames the teacher saw as images/<row>_<tag><h>.png, and the run's own frames of
-  // the segment ending at `end_slot` into dest[row] (what the reward net fits); the PNGs' paths.
-  nlohmann::json keep_segment(const teacher::Segment& seg, int64_t end_slot, int64_t row, const std::string& tag,
+  // the segment (`own`, [H, 3, S, S]) into dest[row] (what the reward net fits); the PNGs' paths.
+  nlohmann::json keep_segment(const teacher::Segment& seg, const torch::Tensor& own, int64_t row, const std::string& tag,
                               torch::Tensor& dest);
   std::vector<int64_t> segment_slots(int64_t end_slot) const;
 
@@ -123,6 +161,9 @@ class Feedback {
   std::vector<int64_t> class_counts_;
   std::map<std::string, int64_t> failures_;
   double reward_acc_ = NAN;
+  // The session in flight (async_feedback) and its answering thread.
+  std::unique_ptr<Asked> asked_;
+  std::future<void> answering_;
 };
 
 }  // namespace erlvlm::train

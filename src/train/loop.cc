@@ -8,6 +8,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
+#include <map>
 #include <random>
 #include <sstream>
 
@@ -46,6 +48,16 @@ void timed(double& seconds, F&& f) {
   seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
+// sessions.csv's rows after its first `kept` ones: asked step -> applied step.
+std::map<int64_t, int64_t> landings_after(const fs::path& sessions, size_t kept) {
+  std::map<int64_t, int64_t> out;
+  const auto rows = numbers_in_columns(sessions.string(), {"step", "applied_step"});
+  for (size_t i = kept; i < rows.size(); ++i)
+    if (!std::isnan(rows[i][0]) && !std::isnan(rows[i][1]))
+      out[static_cast<int64_t>(rows[i][0])] = static_cast<int64_t>(rows[i][1]);
+  return out;
+}
+
 FrameKeeping frame_keeping(const LoopSettings& s) {
   if (!s.frame_reward()) return FrameKeeping::None;
   if (!s.store_frames) return FrameKeeping::Rerendered;
@@ -77,10 +89,13 @@ struct RowSums {
   }
 };
 
-// One feedback round's costs (a sessions.csv row).
+// One feedback round's costs (a sessions.csv row). step: when the session was asked;
+// applied_step: when its fit and relabelling gave the buffer the new reward (the same step
+// unless async_feedback). session_s: what the loop stood still for the answers; answer_s: from
+// asking to the last answer.
 struct SessionRow {
-  int64_t step = 0, answers = 0, fit_passes = 0, relabelled = 0;
-  double fit_s = 0, relabel_s = 0, session_s = 0, reward_acc = NAN;
+  int64_t step = 0, applied_step = 0, answers = 0, fit_passes = 0, relabelled = 0;
+  double fit_s = 0, relabel_s = 0, session_s = 0, answer_s = 0, reward_acc = NAN;
 };
 
 class Loop {
@@ -99,7 +114,16 @@ class Loop {
   void start_episode();
   void choose_action();
   void learn_before_step();  // the feedback round when due, then SAC's update
-  void feedback_round();     // a session, a fit on the whole dataset, the relabelling of the buffer
+  // A session, a fit on the whole dataset, the relabelling of the buffer; a sessions.csv row.
+  // `answers` gets the session's answers (the loop waits for them; it sets row.session_s).
+  void feedback_round(const std::function<void(SessionRow&)>& answers);
+  void feedback_round();  // a synchronous session, asked and answered now
+  // async_feedback: asks the due session in the background; false when it ran synchronously
+  // (nothing to ask, or async_feedback off).
+  bool ask_in_background();
+  bool answers_due() const;  // the session in flight is answered, or its deadline has come
+  void land_session();       // the fit and relabelling of the session in flight
+  bool first_session_in_flight() const;
   void reset_critic();       // PEBBLE's: a fresh critic, then reset_update SAC updates
   void take_step();          // acts, stores the step, rewards it
   void end_of_step();        // evaluation, checkpoint, progress line
@@ -132,6 +156,11 @@ class Loop {
   std::unique_ptr<StepStore> store_;
   std::unique_ptr<StepRewards> rewards_;
   std::unique_ptr<Feedback> feedback_;  // null for env-reward and none
+  bool async_ = false;                  // async_feedback, with a teacher
+  // A resumed async run lands each session asked after its checkpoint where the killed run did
+  // (asked step -> applied step, from sessions.csv): it then asks the same queries again, and
+  // the answer store answers them.
+  std::map<int64_t, int64_t> replay_landings_;
   std::mt19937_64 action_rng_;
 
   // The step being taken.
@@ -143,6 +172,7 @@ class Loop {
 
   // Counters (checkpointed).
   int64_t step_ = 0, episode_ = 0, metric_rows_ = 0, session_rows_ = 0, next_save_ = 0;
+  int64_t reward_step_ = -1;  // the step the buffer's current learned reward took effect
   double wall_before_ = 0;
   // Wall seconds spent in each phase, whole run (the rest is env steps, renders, SAC updates).
   struct PhaseSeconds {
@@ -195,6 +225,7 @@ Loop::Loop(const Config& config, const TrainOptions& options, RunDir run)
                                        settings_.frame_reward() ? env::make_env(config_) : nullptr);
   rewards_ = std::make_unique<StepRewards>(settings_, capacity_, ensemble_.get(), similarity_.get());
   if (learned()) feedback_ = std::make_unique<Feedback>(config_, settings_, run_, *store_, *ensemble_);
+  async_ = feedback_ && settings_.async_feedback;
 }
 
 // ---- Algorithm 1 ---------------------------------------------------------------------------
@@ -226,6 +257,7 @@ TrainResult Loop::run() {
   }
   if (settings_.frame_reward()) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   if (stopping && step_ < total) {
+    if (async_ && feedback_->session_in_flight()) land_session();
     save_checkpoint();
     progress_->finish("stopped");
     TrainResult r = result();
@@ -257,33 +289,76 @@ void Loop::choose_action() {
 void Loop::learn_before_step() {
   const Schedule& k = settings_.schedule;
   const int64_t first = k.first_feedback_step();
+  if (async_ && feedback_->session_in_flight() && answers_due()) land_session();
   const bool feedback_now = k.is_feedback_step(step_, learned(), feedback_ ? feedback_->queries_spent() : 0);
   // A fit changes the reward model: the steps before it get their rewards from the model they
   // were taken under. Before an episode ends, a short run may hold no rewarded step for SAC yet.
   if (settings_.frame_reward() && (feedback_now || (step_ > k.num_seed_steps && buffer_->pending() == buffer_->size())))
     episode_now_.learned_return += rewards_->reward_pending(*buffer_);
   if (step_ == first) {
-    feedback_round();
-    reset_critic();
+    if (!ask_in_background()) {
+      feedback_round();
+      reset_critic();
+    }
   } else if (step_ > first) {
-    if (feedback_now) {
+    if (feedback_now && !ask_in_background()) {
       feedback_round();
       // Not in the paper: a critic fitted to the previous reward model's labels can keep
       // values the relabelled buffer no longer supports (docs/TRAIN.md, sweep-into-quick).
       if (k.reset_critic_each_session) reset_critic();
     }
-    row_.add(agent_->update(*buffer_, step_));
+    // Until the first answers are in, PEBBLE's unsupervised phase goes on.
+    if (first_session_in_flight())
+      row_.add(agent_->update_state_entropy(*buffer_, step_, k.knn_k));
+    else
+      row_.add(agent_->update(*buffer_, step_));
   } else if (step_ > k.num_seed_steps) {
     row_.add(agent_->update_state_entropy(*buffer_, step_, k.knn_k));
   }
 }
 
 void Loop::feedback_round() {
-  SessionRow row;
-  row.step = step_;
-  if (learned()) {
+  feedback_round([&](SessionRow& row) {
     timed(row.session_s, [&] { feedback_->run_session(step_, buffer_->size(), episode_); });
+    row.answer_s = row.session_s;
+  });
+}
+
+bool Loop::ask_in_background() {
+  return async_ && feedback_->start_session(step_, buffer_->size(), episode_);
+}
+
+bool Loop::first_session_in_flight() const {
+  return async_ && feedback_->session_asked_step() == settings_.schedule.first_feedback_step();
+}
+
+bool Loop::answers_due() const {
+  const int64_t asked = feedback_->session_asked_step();
+  if (const auto r = replay_landings_.find(asked); r != replay_landings_.end()) return step_ >= r->second;
+  if (feedback_->session_answered()) return true;
+  const int64_t lag = settings_.async_feedback_deadline, interval = settings_.schedule.num_interact;
+  return step_ >= asked + (lag > 0 ? std::min(lag, interval) : interval);
+}
+
+void Loop::land_session() {
+  const int64_t asked = feedback_->session_asked_step();
+  const bool first = asked == settings_.schedule.first_feedback_step();
+  // The steps taken under the reward model the fit replaces get their rewards from it first.
+  if (settings_.frame_reward()) episode_now_.learned_return += rewards_->reward_pending(*buffer_);
+  feedback_round([&](SessionRow& row) {
+    row.step = asked;
+    timed(row.session_s, [&] { row.answer_s = feedback_->finish_session(); });
+  });
+  if (first || settings_.schedule.reset_critic_each_session) reset_critic();
+}
+
+void Loop::feedback_round(const std::function<void(SessionRow&)>& answers) {
+  SessionRow row;
+  row.step = row.applied_step = step_;
+  if (learned()) {
+    answers(row);
     timed(row.fit_s, [&] { row.fit_passes = feedback_->fit(); });
+    reward_step_ = step_;
   }
   timed(row.relabel_s, [&] {
     const bool rated_scale = learned() && settings_.reward_scale == RewardScale::Rated;
@@ -349,6 +424,7 @@ void Loop::take_step() {
 
 void Loop::end_of_step() {
   const int64_t total = settings_.schedule.num_train_steps;
+  if (async_ && step_ == total && feedback_->session_in_flight()) land_session();  // what was paid for is kept
   if (step_ % settings_.eval_frequency == 0 || step_ == total) {
     EvalResult ev;
     timed(phase_s_.eval, [&] {
@@ -358,8 +434,10 @@ void Loop::end_of_step() {
     write_metrics_row(ev);
   }
   // Checkpoints only at episode ends: the env needs no saving (the next episode's reset seed
-  // follows from the episode counter).
-  if (!episode_now_.open && (step_ >= next_save_ || step_ == total)) {
+  // follows from the episode counter). None while a session is in flight: the first episode end
+  // after it lands takes the checkpoint.
+  const bool in_flight = async_ && feedback_->session_in_flight();
+  if (!episode_now_.open && !in_flight && (step_ >= next_save_ || step_ == total)) {
     while (next_save_ <= step_) next_save_ += settings_.save_interval;
     save_checkpoint();
   }
@@ -386,7 +464,9 @@ void Loop::start_or_resume() {
     upgrade_csv_header(run_.metrics(), csv_header(metrics_columns()));
     if (learned()) {
       truncate_lines(feedback_->answers_file(), feedback_->answers(), run_.after_checkpoint());
+      if (async_) replay_landings_ = landings_after(run_.sessions(), static_cast<size_t>(session_rows_));
       truncate_lines(run_.sessions(), session_rows_ + 1, {});
+      upgrade_csv_header(run_.sessions(), csv_header(session_columns()));
       feedback_->restore_budget_used();
     }
     // The config may differ in a key a resume may change (e.g. num_train_steps): record the new one.
@@ -396,6 +476,7 @@ void Loop::start_or_resume() {
     // starts again with the config given (a resume may correct a value that never ran).
     if (options_.resume) {
       if (learned()) truncate_lines(feedback_->answers_file(), 0, run_.after_checkpoint());
+      if (async_ && fs::exists(run_.sessions())) replay_landings_ = landings_after(run_.sessions(), 0);
       run_.remove_partial_checkpoint();
     }
     write_start_files(true);
@@ -410,6 +491,7 @@ std::vector<StateField> Loop::checkpoint_fields() {
       plain_field("metric_rows", metric_rows_),
       plain_field("session_rows", session_rows_, kOptionalField),  // older checkpoints: no sessions.csv
       plain_field("next_save", next_save_),
+      plain_field("reward_step", reward_step_, kOptionalField),
       array_field("phase_s", kOptionalField, phase_s_.session, phase_s_.fit, phase_s_.relabel, phase_s_.eval),
       {"wall_s", [this] { return json(wall_seconds()); }, [this](const json& j) { wall_before_ = j.get<double>(); }},
       array_field("row", true, row_.episodes, row_.successes, row_.learned_return, row_.true_return),
@@ -614,6 +696,7 @@ std::vector<Column<EvalResult>> Loop::metrics_columns() const {
       {"actor_entropy", [=](Eval) { return num(per_update(row_.entropy)); }},
       {"alpha", [=](Eval) { return num(agent_->alpha()); }},
       {"batch_reward", [=](Eval) { return num(per_update(row_.batch_reward)); }},
+      {"reward_step", [=](Eval) { return reward_step_ < 0 ? std::string() : count(reward_step_); }},
   };
   c.insert(c.end(), rest.begin(), rest.end());
   return c;
@@ -631,6 +714,8 @@ std::vector<Column<SessionRow>> Loop::session_columns() {
       {"relabel_s", [](Row r) { return csv_number(r.relabel_s); }},
       {"session_s", [](Row r) { return csv_number(r.session_s); }},
       {"reward_acc", [](Row r) { return csv_number(r.reward_acc); }},
+      {"applied_step", [=](Row r) { return count(r.applied_step); }},
+      {"answer_s", [](Row r) { return csv_number(r.answer_s); }},
   };
 }
 

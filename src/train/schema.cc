@@ -47,6 +47,14 @@ ConfigSchema train_config_schema() {
       .add_bool("reset_critic_each_session", false,
                 "also reset the critic (and take reset_update steps) after every later rating session's "
                 "fit and relabelling; not in the paper (PEBBLE resets it once)")
+      .add_bool("async_feedback", false,
+                "ask each session's queries in the background while the agent keeps acting and learning "
+                "on the current reward; the fit and relabelling come when the answers are in "
+                "(docs/TRAIN.md). Off: a seed reproduces a run exactly")
+      .add_int("async_feedback_deadline", 0,
+               "with async_feedback: the most env steps a session's answers may lag behind the step "
+               "it was asked before the loop waits for them; 0 (or more than num_interact) = until "
+               "the next session is due")
       .add_int("max_empty_sessions", 3,
                "stop the run after this many feedback sessions in a row whose every query failed (each one "
                "warns); 0 = never stop")
@@ -165,7 +173,7 @@ Config resolve_train_config(const std::vector<std::string>& yaml_files, const st
                         "sac.batch_size", "knn_k", "reward_infer_batch"})
     check_positive(c, k);
   for (const char* k : {"num_seed_steps", "num_unsup_steps", "max_feedback", "replay_capacity", "max_empty_sessions",
-                        "query_pool_episodes"})
+                        "query_pool_episodes", "async_feedback_deadline"})
     check_positive(c, k, 0);
   if (c.get_int("num_seed_steps") + c.get_int("num_unsup_steps") < 1)
     throw Error("num_seed_steps + num_unsup_steps must be >= 1 (the first rating session needs stored steps)");
@@ -217,7 +225,8 @@ bool resume_may_change(const std::string& key) {
       "num_train_steps", "max_feedback", "eval_frequency", "num_eval_episodes", "eval_learned_return", "save_interval", "threads", "progress",
       "reward_infer_batch", "reward_infer_precision", "teacher.concurrency", "teacher.timeout_s", "teacher.connect_timeout_s",
       "teacher.max_retries", "teacher.backoff_base_s", "teacher.backoff_max_s", "teacher.max_retry_wait_s",
-      "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url", "max_empty_sessions"};
+      "teacher.requests_per_minute", "teacher.api_key_env", "teacher.ca_cert_file", "teacher.base_url", "max_empty_sessions",
+      "async_feedback", "async_feedback_deadline", "teacher.latency_s"};
   return keys.count(key) > 0;
 }
 

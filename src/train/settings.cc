@@ -75,6 +75,8 @@ LoopSettings loop_settings_from(const Config& c) {
   s.num_ratings = c.get_int("num_ratings");
   s.query_pool_episodes = c.get_int("query_pool_episodes");
   s.max_empty_sessions = c.get_int("max_empty_sessions");
+  s.async_feedback = c.get_bool("async_feedback");
+  s.async_feedback_deadline = c.get_int("async_feedback_deadline");
   s.eval_frequency = c.get_int("eval_frequency");
   s.num_eval_episodes = c.get_int("num_eval_episodes");
   s.save_interval = c.get_int("save_interval");

@@ -57,6 +57,8 @@ struct LoopSettings {
   int64_t image_size = 0, segment = 1, num_ratings = 3;
   int64_t query_pool_episodes = 0;  // 0: every stored step
   int64_t max_empty_sessions = 0;
+  bool async_feedback = false;
+  int64_t async_feedback_deadline = 0;  // steps; 0: the next session's step
   int64_t eval_frequency = 1, num_eval_episodes = 1, save_interval = 1;
   bool eval_learned_return = true;
   bool store_frames = true, compress_frames = false;

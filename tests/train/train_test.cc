@@ -5,7 +5,9 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <atomic>
 #include <chrono>
+#include <map>
 #include <cmath>
 #include <cstdio>
 #include <thread>
@@ -59,11 +61,13 @@ std::vector<std::string> lines_of(const fs::path& p) {
   return out;
 }
 
+// A CSV line's cells, an empty last one included ("a,b," has three).
 std::vector<std::string> split(const std::string& s) {
   std::vector<std::string> out;
   std::stringstream ss(s);
   std::string c;
   while (std::getline(ss, c, ',')) out.push_back(c);
+  if (!s.empty() && s.back() == ',') out.emplace_back();
   return out;
 }
 
@@ -576,6 +580,138 @@ TEST(TrainCli, RandomKillsNeverSpendPastTheBudget) {
   ASSERT_EQ(std::system(cmd.c_str()), 0) << read_file(dir.string() + ".err");
   EXPECT_LE(analyses(), 15);
   EXPECT_GE(analyses(), 10);
+  EXPECT_EQ(split(lines_of(dir / "metrics.csv").back())[0], "300");
+}
+
+// sessions.csv's rows as column name -> cell.
+std::vector<std::map<std::string, std::string>> csv_rows(const fs::path& file) {
+  const auto lines = lines_of(file);
+  std::vector<std::map<std::string, std::string>> rows;
+  if (lines.empty()) return rows;
+  const auto header = split(lines[0]);
+  for (size_t i = 1; i < lines.size(); ++i) {
+    const auto cells = split(lines[i]);
+    std::map<std::string, std::string> row;
+    for (size_t c = 0; c < header.size() && c < cells.size(); ++c) row[header[c]] = cells[c];
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+// async_feedback with a slow teacher: the agent acts on while the answers come, each session's
+// reward takes effect within its deadline, and the run gets every answer a synchronous one gets.
+TEST(Train, AsyncFeedbackActsOnWhileTheTeacherAnswers) {
+  const fs::path sync_dir = scratch("async-off"), async_dir = scratch("async-on");
+  const std::vector<std::string> slow = {"teacher.latency_s=1", "teacher.concurrency=10"};
+  auto o = tiny(slow);
+  train(sync_dir, o);
+  o.push_back("async_feedback=true");
+  o.push_back("async_feedback_deadline=20");
+  const auto r = train(async_dir, o);
+  EXPECT_EQ(r.steps, 300);
+  EXPECT_EQ(r.ratings, 24);
+
+  const auto sync_rows = csv_rows(sync_dir / "sessions.csv"), async_rows = csv_rows(async_dir / "sessions.csv");
+  ASSERT_EQ(sync_rows.size(), 3u);
+  ASSERT_EQ(async_rows.size(), 3u);
+  for (const auto& row : sync_rows) EXPECT_EQ(row.at("applied_step"), row.at("step"));
+  std::set<std::string> asked;
+  for (size_t i = 0; i < async_rows.size(); ++i) {
+    const auto& row = async_rows[i];
+    EXPECT_EQ(row.at("step"), sync_rows[i].at("step"));  // asked on the same schedule
+    const int64_t step = std::stoll(row.at("step")), applied = std::stoll(row.at("applied_step"));
+    // A second-long session: the loop went on at least a step, and waited at its deadline.
+    EXPECT_GT(applied, step) << i;
+    EXPECT_LE(applied, step + 20) << i;
+    EXPECT_GE(std::stod(row.at("answer_s")), 1.0) << i;
+    asked.insert(row.at("step"));
+  }
+  // Each rating records the step its session was asked; the first session (asked from the same
+  // state in both runs) got the same answers.
+  const auto sync_ratings = lines_of(sync_dir / "ratings.jsonl"), async_ratings = lines_of(async_dir / "ratings.jsonl");
+  ASSERT_EQ(async_ratings.size(), 24u);
+  for (const auto& line : async_ratings) EXPECT_TRUE(asked.count(nlohmann::json::parse(line)["step"].dump())) << line;
+  for (size_t i = 0; i < 10; ++i) EXPECT_EQ(async_ratings[i], sync_ratings[i]) << i;
+  // metrics.csv: the step the reward in use took effect.
+  const auto metrics = csv_rows(async_dir / "metrics.csv");
+  EXPECT_EQ(metrics.front().at("reward_step"), "");  // step 100: no answer yet
+  EXPECT_EQ(metrics.back().at("reward_step"), async_rows.back().at("applied_step"));
+}
+
+// async_feedback, killed with SIGKILL while a query of its last session is unanswered, then
+// resumed: no answer received before the kill is asked again, and the resumed run writes what
+// the killed one had (each session lands at the step it landed at before, so the same queries
+// are asked again and the answer store answers them).
+TEST(TrainCli, AnAsyncRunKilledMidSessionResumesWithoutAskingAgain) {
+  const fs::path dir = scratch("async-kill");
+  // The third session's first query (10, 10, then 4 queries; a segment drawn twice is answered
+  // from the store): the first one asked once the second session's answers are written.
+  std::atomic<int> hung_index{-1};
+  std::atomic<bool> hang{true};
+  FakeVlm server([&](const Recorded& r, int index) {
+    if (r.has_image && hang && hung_index < 0 && lines_of(dir / "ratings.jsonl").size() >= 20) {
+      hung_index = index;
+      teacher::testing::Reply h;
+      h.hang = true;
+      return h;
+    }
+    auto reply = content_answers()(r, index);
+    reply.delay_s = 0.003;  // sessions that last some steps
+    return reply;
+  });
+  const std::string preset = dir.string() + ".yaml";
+  write_file_atomic(preset, "task: drawer-open\n");  // the arm is in every frame: no two queries alike
+  std::vector<std::string> args = {erlvlm_binary(), "train", "--config", preset, "--run-dir", dir.string(), "--quiet"};
+  for (auto& o : vlm(server.url())) args.push_back(o);
+  for (const char* o : {"task=drawer-open", "task_description=open the drawer", "async_feedback=true"}) args.push_back(o);
+  const pid_t pid = spawn_quietly(args);
+  ASSERT_GE(pid, 0);
+  int status = 0;
+  bool exited = false;
+  for (auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(120);
+       std::chrono::steady_clock::now() < deadline && hung_index < 0;)
+    if (waitpid(pid, &status, WNOHANG) == pid) {
+      exited = true;
+      break;
+    } else {
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    }
+  ASSERT_FALSE(exited) << "the run ended before its last session";
+  kill(pid, SIGKILL);
+  waitpid(pid, &status, 0);
+  hang = false;
+  ASSERT_TRUE(WIFSIGNALED(status));
+  const auto before = server.requests();
+  const auto killed_ratings = lines_of(dir / "ratings.jsonl");
+  const auto killed_sessions = csv_rows(dir / "sessions.csv");
+  ASSERT_EQ(killed_ratings.size(), 20u);  // two sessions had landed, the third had not
+  ASSERT_EQ(killed_sessions.size(), 2u);
+  // No checkpoint while a session was in flight.
+  const int64_t checkpoint =
+      std::stoll(nlohmann::json::parse(read_file((dir / "checkpoints/latest/state.json").string()))["step"].dump());
+  for (const auto& row : csv_rows(dir / "sessions.csv"))
+    EXPECT_FALSE(checkpoint > std::stoll(row.at("step")) && checkpoint < std::stoll(row.at("applied_step")))
+        << "checkpoint at " << checkpoint << " inside the session asked at " << row.at("step");
+
+  const std::string cmd = erlvlm_binary() + " train --resume " + dir.string() + " --quiet > /dev/null 2> " + dir.string() + ".err";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << read_file(dir.string() + ".err");
+  std::map<std::string, int> asked;
+  for (const auto& r : server.requests())
+    if (r.has_image) ++asked[r.body.dump()];
+  for (int i = 0; i < static_cast<int>(before.size()); ++i) {
+    if (!before[i].has_image) continue;
+    if (i == hung_index)
+      EXPECT_EQ(asked[before[i].body.dump()], 2) << "the unanswered query is asked again, once";
+    else
+      EXPECT_EQ(asked[before[i].body.dump()], 1) << "request " << i << " was asked again";
+  }
+  const auto resumed_ratings = lines_of(dir / "ratings.jsonl");
+  ASSERT_EQ(resumed_ratings.size(), 24u);
+  for (size_t i = 0; i < killed_ratings.size(); ++i) EXPECT_EQ(resumed_ratings[i], killed_ratings[i]) << i;
+  const auto resumed_sessions = csv_rows(dir / "sessions.csv");
+  ASSERT_EQ(resumed_sessions.size(), 3u);
+  for (size_t i = 0; i < killed_sessions.size(); ++i)
+    EXPECT_EQ(resumed_sessions[i].at("applied_step"), killed_sessions[i].at("applied_step")) << i;
   EXPECT_EQ(split(lines_of(dir / "metrics.csv").back())[0], "300");
 }
 

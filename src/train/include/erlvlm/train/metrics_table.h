@@ -30,6 +30,9 @@ std::string csv_row(const std::vector<Column<Row>>& columns, const Row& row) {
   return line + "\n";
 }
 
+// The rows of a CSV file with a header, as the numbers in `columns` (NaN for a missing column
+// or an empty or non-numeric cell); none when the file is missing.
+std::vector<std::vector<double>> numbers_in_columns(const std::string& file, const std::vector<std::string>& columns);
 // The last non-empty number in `column` of a CSV file with a header; NaN when the file, the
 // column or a value is missing.
 double last_number_in_column(const std::string& file, const std::string& column);
