@@ -4,6 +4,6 @@ add_library(erlvlm_bench_app_main OBJECT common/app_start_main.cc)
 target_link_libraries(erlvlm_bench_app_main PRIVATE erlvlm_reward benchmark::benchmark)
 set_source_files_properties(common/app_start_main.cc PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
 
-foreach(module env teacher reward similarity rl train)
+foreach(module env teacher reward similarity rl train offline)
   add_subdirectory(${module})
 endforeach()
