@@ -281,6 +281,14 @@ json env_args_from_config(const Config& env_config) {
           {"env_kwargs", kwargs}};
 }
 
+std::string task_of_env_args(const json& env_args) {
+  if (!env_args.is_object() || !env_args.contains("env_name") || !env_args["env_name"].is_string()) return "";
+  const std::string name = env_args["env_name"].get<std::string>();
+  for (const auto& t : env::task_names())
+    if (name == t || name == t + "-v2") return t;
+  return "";
+}
+
 Config env_config_from_env_args(const json& env_args, const std::string& origin) {
   if (!env_args.is_object() || env_args.value("type", json()) != kEnvType || !env_args.contains("env_name") ||
       !env_args["env_name"].is_string())

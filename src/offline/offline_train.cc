@@ -14,6 +14,7 @@
 #include "erlvlm/core/progress.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
+#include "erlvlm/offline/collect.h"
 #include "erlvlm/reward/archive_file.h"
 #include "erlvlm/rl/iql.h"
 #include "erlvlm/rl/replay_buffer.h"
@@ -177,11 +178,7 @@ void OfflineRun::load_transitions(const data::Dataset& dataset) {
 
 void OfflineRun::make_eval_env(const data::Dataset& dataset) {
   const json& args = dataset.env_args;
-  const std::string name = args.value("env_name", std::string());
-  const auto tasks = env::task_names();
-  std::string task;
-  for (const auto& t : tasks)
-    if (name == t || name == t + "-v2") task = t;
+  std::string task = task_of_env_args(args);
   if (config_.is_set("task")) {
     const std::string asked = env::canonical_task_name(config_.get_string("task"));
     if (!task.empty() && asked != task)
@@ -331,6 +328,7 @@ void OfflineRun::write_start_files() {
                   {"method", method_name(config_)},
                   {"algo", config_.get_string("algo")},
                   {"reward", algo_ == Algo::Bc ? "none (behaviour cloning)" : config_.get_string("reward")},
+                  {"group", config_.get_string("report_group")},
                   {"seed", config_.get_int("seed")},
                   {"data", data_info_}};
   write_file_atomic(run_.run_info().string(), info.dump(2) + "\n");
@@ -351,6 +349,7 @@ ConfigSchema offline_train_config_schema() {
                 "reward=learned: rescale the learned reward to [0, 1] over the dataset (the rating objective "
                 "fixes no scale)")
       .add_double("reward_scale", 1.0, "every reward is multiplied by this (after reward_normalize)")
+      .add_string("report_group", "", "the group erlvlm report draws this run in (default: its task and method)")
       .add_string("state_key", "state", "obs/<key> the policy, critics and value net read")
       .add_int("num_train_steps", 100000, "gradient steps (the paper's robot table: 100,000)")
       .add_int("eval_frequency", 5000, "steps between evaluations in the simulator")

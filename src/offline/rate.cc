@@ -12,6 +12,7 @@
 #include "erlvlm/core/progress.h"
 #include "erlvlm/core/system.h"
 #include "erlvlm/env/env.h"
+#include "erlvlm/offline/collect.h"
 
 namespace erlvlm::offline {
 namespace fs = std::filesystem;
@@ -29,10 +30,8 @@ Image frame_of(const data::ImageArray& images, int64_t t) {
 // The task's finished-progress value: the setting, else the dataset's task's, else 0.
 double progress_goal_of(const data::Dataset& dataset, const RateSettings& s) {
   if (!std::isnan(s.progress_goal)) return s.progress_goal;
-  const std::string name = dataset.env_args.value("env_name", std::string());
-  for (const auto& task : env::task_names())
-    if (name == task || name == task + "-v2") return env::task_progress_goal(task);
-  return 0;
+  const std::string task = task_of_env_args(dataset.env_args);
+  return task.empty() ? 0 : env::task_progress_goal(task);
 }
 
 // The segment of one frame, with the ground truth the synthetic teacher rates from. Frame t shows

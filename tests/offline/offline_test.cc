@@ -128,7 +128,7 @@ TEST(OfflineTrain, IqlTakesTheSuccessfulDemosActionWhereBcAverages) {
   const std::string data = write_corridor(dir, 10, 10);
   // A faster target than the paper's 0.005: the reward must travel back 10 steps within the test.
   const Config iql = offline_config(data, {"algo=iql", "reward=sparse", "num_train_steps=1500", "iql.target_tau=0.05"});
-  const Config bc = offline_config(data, {"algo=bc", "num_train_steps=1500"});
+  const Config bc = offline_config(data, {"algo=bc", "num_train_steps=1500", "report_group=corridor bc, 1500 steps"});
   train_run(iql, dir + "/iql");
   train_run(bc, dir + "/bc");
   EXPECT_GT(start_action(dir + "/iql", iql), 0.4);
@@ -138,6 +138,9 @@ TEST(OfflineTrain, IqlTakesTheSuccessfulDemosActionWhereBcAverages) {
   EXPECT_EQ(info["method"], "iql-sparse");
   EXPECT_EQ(info["kind"], "offline");
   EXPECT_EQ(read_json_file(dir + "/bc/run.json")["method"], "bc");
+  // report_group names the run's group in erlvlm report, as online; by default none.
+  EXPECT_EQ(read_json_file(dir + "/bc/run.json")["group"], "corridor bc, 1500 steps");
+  EXPECT_EQ(info["group"], "");
   EXPECT_FALSE(std::isnan(train::last_number_in_column(dir + "/iql/metrics.csv", "critic_loss")));
   EXPECT_TRUE(std::isnan(train::last_number_in_column(dir + "/bc/metrics.csv", "critic_loss")));
 }

@@ -57,6 +57,9 @@ void check_settings(const CollectSettings& settings);
 // `origin`, as is another type).
 nlohmann::json env_args_from_config(const Config& env_config);
 Config env_config_from_env_args(const nlohmann::json& env_args, const std::string& origin);
+// The task of this project a file's env_args name (env_name, "-v2" or not, whatever the type:
+// robomimic files of other writers name MetaWorld tasks so too); empty when none.
+std::string task_of_env_args(const nlohmann::json& env_args);
 
 // Called after each episode with the number done and the demo just recorded.
 using CollectProgress = std::function<void(int done, const data::Demo& demo)>;
