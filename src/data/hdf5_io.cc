@@ -1,5 +1,5 @@
-// robomimic-layout HDF5 through the HDF5 C API. Every call into the library runs under one mutex:
-// Debian's serial HDF5 is not thread-safe.
+// robomimic-layout HDF5 (and Minari's layout, read only) through the HDF5 C API. Every call into
+// the library runs under one mutex: Debian's serial HDF5 is not thread-safe.
 #include <hdf5.h>
 
 #include <algorithm>
@@ -474,17 +474,21 @@ json read_attributes(const std::string& file, const std::string& where, hid_t lo
   return attributes;
 }
 
+// The group's actions into `demo`; the number of steps (an Error for none).
+int64_t read_actions(const Location& at, Demo& demo) {
+  if (!has_link(at, "actions")) fail(at.file, at.path, "no actions dataset");
+  FloatArray actions = read_rows<float>(at, "actions", H5T_NATIVE_FLOAT, "actions");
+  demo.action_dim = actions.dim;
+  demo.actions = std::move(actions.values);
+  const int64_t steps = static_cast<int64_t>(demo.actions.size()) / demo.action_dim;
+  if (steps == 0) fail(at.file, at.path, "length 0 (actions has no rows)");
+  return steps;
+}
+
 Demo read_demo(const Location& at, const ReadOptions& options) {
   Demo demo;
   demo.name = at.path.substr(at.path.rfind('/') + 1);
-  if (!has_link(at, "actions")) fail(at.file, at.path, "no actions dataset");
-  {
-    FloatArray actions = read_rows<float>(at, "actions", H5T_NATIVE_FLOAT, "actions");
-    demo.action_dim = actions.dim;
-    demo.actions = std::move(actions.values);
-  }
-  const int64_t steps = static_cast<int64_t>(demo.actions.size()) / demo.action_dim;
-  if (steps == 0) fail(at.file, at.path, "length 0 (actions has no rows)");
+  const int64_t steps = read_actions(at, demo);
 
   demo.attributes = read_attributes(at.file, at.path, at.id, {"num_samples"});
   if (H5Aexists(at.id, "num_samples") > 0) {
@@ -524,6 +528,136 @@ Demo read_demo(const Location& at, const ReadOptions& options) {
       demo.per_step[name] = read_rows<float>(at, name, H5T_NATIVE_FLOAT, "a per-step array");
     }
   return demo;
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reading Minari's layout: episode_N groups at the file's root, each with actions, rewards,
+// terminations, truncations, and observations and infos one row longer (the first row is the
+// reset's). A row t of our obs is the observation before action t, so the last observation is
+// dropped; a per-step value is the info after the step, so the first info row is dropped.
+
+bool is_episode_name(const std::string& name, uint64_t* number) {
+  return name.compare(0, 8, "episode_") == 0 && is_demo_name("demo_" + name.substr(8), number);
+}
+
+// A T-long array as floats; h5py writes numpy's bool as a 1-byte HDF5 enum, which HDF5 does not
+// convert to float, so those are read as their bytes.
+std::vector<float> read_steps(const Location& at, const std::string& name, const char* what) {
+  Handle dataset = open_child(at, name, H5I_DATASET);
+  const ArrayInfo info = dataset_info(dataset.get());
+  if (info.type_class != H5T_ENUM) {
+    dataset.close();
+    return read_column(at, name, what);
+  }
+  if (info.type_size != 1 || info.dims.size() != 1)
+    fail(at.file, at.child(name), std::string(what) + " must be a T-long bool or numeric array, got " + info.describe());
+  Handle type(H5Dget_type(dataset.get()), H5Tclose);
+  Handle native(H5Tget_native_type(type.get(), H5T_DIR_ASCEND), H5Tclose);
+  const std::vector<uint8_t> bytes = read_all<uint8_t>(at, name, dataset.get(), native.get(), info.count());
+  return std::vector<float>(bytes.begin(), bytes.end());
+}
+
+// One observation array of T + 1 rows as obs key `key` (its first T rows).
+void read_minari_observation(const Location& at, const std::string& name, const std::string& key, int64_t steps,
+                             Demo& demo) {
+  Handle dataset = open_child(at, name, H5I_DATASET);
+  const ArrayInfo info = dataset_info(dataset.get());
+  const bool uint8 = info.type_class == H5T_INTEGER && info.type_size == 1 && !info.is_signed;
+  if (info.dims.empty() || info.dims[0] != static_cast<hsize_t>(steps + 1))
+    fail(at.file, at.child(name), "must have " + std::to_string(steps + 1) + " rows (one per step and the last), got " +
+                                      info.describe());
+  if (info.dims.size() == 4 || uint8) {
+    if (!uint8 || info.dims.size() != 4 || info.dims[3] != 3)
+      fail(at.file, at.child(name), "an image observation must be (T+1) x H x W x 3 uint8, got " + info.describe());
+    ImageArray image = read_image(at, name, dataset.get(), info);
+    image.pixels.resize(static_cast<size_t>(steps) * image.height * image.width * 3);
+    demo.image_obs[key] = std::move(image);
+    return;
+  }
+  if (!info.numeric() || info.dims.size() > 2)
+    fail(at.file, at.child(name), "an observation must be (T+1) x H x W x 3 uint8 or (T+1) / (T+1) x D numeric, got " +
+                                      info.describe());
+  dataset.close();
+  FloatArray rows = read_rows<float>(at, name, H5T_NATIVE_FLOAT, "an observation");
+  rows.values.resize(static_cast<size_t>(steps * rows.dim));
+  demo.state_obs[key] = std::move(rows);
+}
+
+Demo read_minari_episode(const Location& at, uint64_t number, const ReadOptions& options) {
+  Demo demo;
+  demo.name = demo_name(static_cast<int64_t>(number));
+  const int64_t steps = read_actions(at, demo);
+  demo.attributes = read_attributes(at.file, at.path, at.id, {});
+  demo.rewards = has_link(at, "rewards") ? read_steps(at, "rewards", "rewards") : std::vector<float>(steps, 0.0f);
+  // Done: terminated or truncated; an episode with neither flag at its end still ends there.
+  demo.dones.assign(static_cast<size_t>(steps), 0);
+  for (const char* flag : {"terminations", "truncations"}) {
+    if (!has_link(at, flag)) continue;
+    const std::vector<float> v = read_steps(at, flag, flag);
+    if (static_cast<int64_t>(v.size()) != steps)
+      fail(at.file, at.child(flag), "has " + std::to_string(v.size()) + " rows, actions " + std::to_string(steps));
+    for (int64_t t = 0; t < steps; ++t) demo.dones[t] = demo.dones[t] || v[t] != 0.0f;
+  }
+  demo.dones.back() = 1;
+
+  if (!has_link(at, "observations")) fail(at.file, at.child("observations"), "missing");
+  // A plain observation array is obs key `state`; a dict's keys keep their names.
+  std::vector<std::pair<std::string, std::string>> keys;  // (name inside `obs`, obs key)
+  const bool plain = child_kind(at, "observations") == H5I_DATASET;
+  Handle obs_group = plain ? Handle() : open_child(at, "observations", H5I_GROUP);
+  const Location obs = plain ? Location{at.file, at.id, at.path}
+                             : Location{at.file, obs_group.get(), at.child("observations")};
+  if (plain) {
+    keys.emplace_back("observations", "state");
+  } else {
+    for (const std::string& key : link_names(obs)) {
+      if (child_kind(obs, key) != H5I_DATASET)
+        fail(at.file, obs.child(key), "a nested observation dict (erlvlm reads one level of keys)");
+      keys.emplace_back(key, key);
+    }
+  }
+  for (const std::string& wanted : options.obs_keys)
+    if (std::none_of(keys.begin(), keys.end(), [&](const auto& k) { return k.second == wanted; }))
+      fail(at.file, at.child("observations"), "no observation key " + wanted);
+  for (const auto& [name, key] : keys)
+    if (options.obs_keys.empty() || std::count(options.obs_keys.begin(), options.obs_keys.end(), key))
+      read_minari_observation(obs, name, key, steps, demo);
+
+  if (options.per_step && has_link(at, "infos") && child_kind(at, "infos") == H5I_GROUP) {
+    Handle infos_group = open_child(at, "infos", H5I_GROUP);
+    const Location infos{at.file, infos_group.get(), at.child("infos")};
+    for (const std::string& name : link_names(infos)) {
+      if (child_kind(infos, name) != H5I_DATASET) continue;
+      Handle d = open_child(infos, name, H5I_DATASET);
+      const ArrayInfo info = dataset_info(d.get());
+      d.close();
+      // Only T + 1 numbers or flags, one a row: what an info holds besides is not a per-step value.
+      if (info.dims.size() != 1 || info.dims[0] != static_cast<hsize_t>(steps + 1) ||
+          !(info.numeric() || (info.type_class == H5T_ENUM && info.type_size == 1)))
+        continue;
+      std::vector<float> v = read_steps(infos, name, "an info");
+      FloatArray rows;
+      rows.values.assign(v.begin() + 1, v.end());
+      demo.per_step[name] = std::move(rows);
+    }
+  }
+  return demo;
+}
+
+Dataset read_minari(const Location& root, const std::vector<std::pair<uint64_t, std::string>>& episodes,
+                    const ReadOptions& options) {
+  Dataset dataset;
+  dataset.attributes = read_attributes(root.file, "/", root.id, {"env_spec"});
+  // Minari keeps the environment as Gymnasium's EnvSpec in JSON: its id is the env's name.
+  if (H5Aexists(root.id, "env_spec") > 0)
+    if (const std::optional<json> spec = read_attribute(root.file, "/", root.id, "env_spec");
+        spec && spec->is_object() && spec->contains("id") && (*spec)["id"].is_string())
+      dataset.env_args = {{"env_name", (*spec)["id"]}, {"type", "minari"}};
+  for (const auto& [number, name] : episodes) {
+    Handle group = open_child(root, name, H5I_GROUP);
+    dataset.demos.push_back(read_minari_episode(Location{root.file, group.get(), "/" + name}, number, options));
+  }
+  return dataset;
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -679,7 +813,19 @@ Dataset read_hdf5(const std::string& path, const ReadOptions& options) {
   Handle file(H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT), H5Fclose);
   if (!file.valid()) throw Error(path + ": cannot open: " + hdf5_reason());
   const Location root{path, file.get(), ""};
-  if (!has_link(root, "data")) fail(path, "/data", "no such group (a robomimic file keeps its demos in data/demo_N)");
+  if (!has_link(root, "data")) {
+    std::vector<std::pair<uint64_t, std::string>> episodes;
+    for (const std::string& name : link_names(root)) {
+      uint64_t number = 0;
+      if (is_episode_name(name, &number)) episodes.emplace_back(number, name);
+    }
+    if (episodes.empty())
+      fail(path, "/data", "no such group (a robomimic file keeps its demos in data/demo_N, a Minari file in episode_N)");
+    std::sort(episodes.begin(), episodes.end());
+    Dataset dataset = read_minari(root, episodes, options);
+    validate(dataset, path);
+    return dataset;
+  }
   Handle data_group = open_child(root, "data", H5I_GROUP);
   const Location data{path, data_group.get(), "/data"};
 

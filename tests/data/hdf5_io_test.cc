@@ -221,6 +221,61 @@ TEST(Hdf5, ReadsRobomimicFileWrittenByH5py) {
   }
 }
 
+// Minari's layout (episode_N at the root, observations and infos one row longer than actions):
+// read as demos, each obs row the observation before its action, each per-step value the info
+// after its step; it writes back as a robomimic file.
+TEST(Hdf5, ReadsMinariEpisodesWrittenByH5py) {
+  const std::string dir = testing::scratch_dir("hdf5_minari");
+  ASSERT_NO_FATAL_FAILURE(write_fixtures(dir));
+  const Dataset ds = read_hdf5(dir + "/minari.hdf5");
+  EXPECT_EQ(ds.env_args["env_name"], "drawer-open-v2");
+  EXPECT_EQ(ds.attributes["total_episodes"], 3);
+  EXPECT_EQ(ds.attributes["dataset_id"], "drawer-open/teleop-v0");
+  const std::vector<std::pair<int, int>> expected = {{0, 3}, {1, 5}, {10, 4}};
+  ASSERT_EQ(ds.demos.size(), expected.size());
+  for (size_t i = 0; i < expected.size(); ++i) {
+    const auto [episode, steps] = expected[i];
+    const Demo& d = ds.demos[i];
+    SCOPED_TRACE(d.name);
+    EXPECT_EQ(d.name, "demo_" + std::to_string(episode));
+    ASSERT_EQ(d.steps(), steps);
+    EXPECT_EQ(d.action_dim, 4);
+    EXPECT_FLOAT_EQ(d.actions[4 * (steps - 1) + 3], 100.0f * episode + (steps - 1) + 0.3f);
+    EXPECT_FLOAT_EQ(d.rewards.back(), (steps - 1) / 10.0f);
+    std::vector<uint8_t> dones(steps, 0);
+    dones.back() = 1;  // a termination (episode 0) or a truncation (the others)
+    EXPECT_EQ(d.dones, dones);
+    const ImageArray& pixels = d.image_obs.at("pixels");
+    ASSERT_EQ(pixels.rows(), steps);  // the last observation dropped
+    EXPECT_EQ(pixels.pixels.back(), static_cast<uint8_t>(steps - 1 + 10 * episode));
+    const FloatArray& state = d.state_obs.at("state");
+    ASSERT_EQ(state.rows(), steps);
+    EXPECT_FLOAT_EQ(state.values[0], 1000.0f * episode);
+    // Infos: the row after each step; the string array is not a per-step value.
+    ASSERT_EQ(d.per_step.size(), 2u);
+    const auto& success = d.per_step.at("success").values;
+    ASSERT_EQ(success.size(), static_cast<size_t>(steps));
+    EXPECT_EQ(success.back(), episode != 1 ? 1.0f : 0.0f);
+    EXPECT_EQ(success.front(), 0.0f);
+    EXPECT_FLOAT_EQ(d.per_step.at("progress").values.front(), 1.0f / steps);
+  }
+  // Only the asked key; a plain observation array is obs key "state".
+  ReadOptions state_only;
+  state_only.obs_keys = {"state"};
+  EXPECT_TRUE(read_hdf5(dir + "/minari.hdf5", state_only).demos[0].image_obs.empty());
+  const Dataset plain = read_hdf5(dir + "/minari_plain.hdf5");
+  EXPECT_EQ(plain.demos[2].state_obs.at("state").rows(), 4);
+  EXPECT_EQ(plain.demos[2].state_obs.at("state").dim, 5);
+  // Bad input names the file and the array.
+  const std::string e = read_error(dir + "/bad_minari.hdf5");
+  EXPECT_EQ(e, dir + "/bad_minari.hdf5: /episode_1/observations/state: must have 6 rows (one per step and the last), got 5 x 5 float64");
+  // Written back, it is a robomimic file with the same demos.
+  write_hdf5(ds, dir + "/as_robomimic.hdf5");
+  const Dataset back = read_hdf5(dir + "/as_robomimic.hdf5");
+  ASSERT_EQ(back.demos.size(), 3u);
+  expect_equal(back.demos[1], ds.demos[1]);
+}
+
 struct BadCase {
   const char* file;     // bad_<file>.hdf5
   const char* where;    // the HDF5 path the message names

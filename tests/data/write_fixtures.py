@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Writes HDF5 files with h5py for test_data: one in robomimic's real layout and one per kind of bad input.
 
-Usage: write_fixtures.py DIR   (writes DIR/robomimic.hdf5 and DIR/bad_<case>.hdf5)
+Usage: write_fixtures.py DIR   (writes DIR/robomimic.hdf5, DIR/minari*.hdf5 and DIR/bad_<case>.hdf5)
 
 The values follow a formula the C++ test recomputes: actions[t, a] = 100 * demo + t + a / 10.
 """
@@ -66,6 +66,42 @@ def write_robomimic(path):
         mask.create_dataset("valid", data=np.array([b"demo_9", b"demo_10"], dtype="S8"))
 
 
+def write_minari(path, plain=False):
+    """Episodes as Minari's HDF5 storage keeps them: observations and infos one row longer than
+    actions (the reset's row first); numpy bools, which h5py stores as an HDF5 enum."""
+    with h5py.File(path, "w") as f:
+        f.attrs["env_spec"] = json.dumps({"id": "drawer-open-v2", "entry_point": "x:y", "max_episode_steps": 200})
+        f.attrs["dataset_id"] = "drawer-open/teleop-v0"
+        f.attrs["total_episodes"] = 3
+        for episode, steps in [(10, 4), (0, 3), (1, 5)]:  # creation order is not episode order
+            g = f.create_group("episode_%d" % episode)
+            g.attrs["id"] = episode
+            g.attrs["total_steps"] = steps
+            g.create_dataset("actions", data=actions(episode, steps, dim=4).astype(np.float32))
+            g.create_dataset("rewards", data=np.arange(steps, dtype=np.float64) / 10.0)
+            terminations = np.zeros(steps, dtype=bool)
+            truncations = np.zeros(steps, dtype=bool)
+            (terminations if episode == 0 else truncations)[-1] = True
+            g.create_dataset("terminations", data=terminations)
+            g.create_dataset("truncations", data=truncations)
+            state = np.arange((steps + 1) * 5, dtype=np.float64).reshape(steps + 1, 5) + 1000 * episode
+            if plain:
+                g.create_dataset("observations", data=state)
+            else:
+                obs = g.create_group("observations")
+                # frame t's every pixel is t + 10 * episode: the reader must keep frames 0..T-1
+                pixels = np.zeros((steps + 1, H, W, 3), dtype=np.uint8) + (np.arange(steps + 1) + 10 * episode)[:, None, None, None].astype(np.uint8)
+                obs.create_dataset("pixels", data=pixels)
+                obs.create_dataset("state", data=state)
+            infos = g.create_group("infos")
+            success = np.zeros(steps + 1, dtype=bool)
+            success[-1] = episode != 1
+            infos.create_dataset("success", data=success)
+            infos.create_dataset("progress", data=np.arange(steps + 1, dtype=np.float64) / steps)
+            infos.create_dataset("note", data=np.array([b"x"] * (steps + 1)))  # not a number: not read
+    return path
+
+
 def write_bad(directory):
     """One file per malformed case; demo_3 is the bad one (demo_0 is fine)."""
 
@@ -104,6 +140,11 @@ def main():
     if len(sys.argv) != 2:
         sys.exit("usage: write_fixtures.py DIR")
     write_robomimic(os.path.join(sys.argv[1], "robomimic.hdf5"))
+    write_minari(os.path.join(sys.argv[1], "minari.hdf5"))
+    write_minari(os.path.join(sys.argv[1], "minari_plain.hdf5"), plain=True)
+    with h5py.File(write_minari(os.path.join(sys.argv[1], "bad_minari.hdf5")), "a") as f:
+        del f["episode_1/observations/state"]
+        f["episode_1/observations"].create_dataset("state", data=np.zeros((5, 5)))  # T rows, not T + 1
     write_bad(sys.argv[1])
 
 
