@@ -117,9 +117,9 @@ void run_train(const TrainArgs& a) {
   o.should_stop = stop_on_signals();
   std::fprintf(stderr, "run directory: %s\n", o.run_dir.c_str());
   const train::TrainResult r = offline::run_offline_training(config, o);
+  exit_if_stopped_by_signal(r, o.run_dir);  // a stopped run says so instead
   std::printf("trained %lld steps in %.0f s: final success rate %.2f; run in %s\n", static_cast<long long>(r.steps),
               r.wall_s, r.final_success, o.run_dir.c_str());
-  exit_if_stopped_by_signal(r, o.run_dir);
 }
 
 void register_train(CLI::App& offline_app) {

@@ -52,10 +52,10 @@ void run_train(const TrainArgs& a) {
   o.should_stop = stop_on_signals();
   std::fprintf(stderr, "run directory: %s\n", o.run_dir.c_str());
   auto r = train::run_training(config, o);
+  exit_if_stopped_by_signal(r, o.run_dir);  // a stopped run says so instead
   std::printf("trained %lld steps in %.0f s: final success rate %.2f, %lld queries spent, %lld ratings; run in %s\n",
               static_cast<long long>(r.steps), r.wall_s, r.final_success, static_cast<long long>(r.queries_spent),
               static_cast<long long>(r.ratings), o.run_dir.c_str());
-  exit_if_stopped_by_signal(r, o.run_dir);
 }
 
 }  // namespace
