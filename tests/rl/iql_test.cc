@@ -13,6 +13,18 @@
 namespace erlvlm::rl {
 namespace {
 
+// Saves `from` to bytes and loads them into `to`, as a checkpoint does.
+template <typename Agent>
+void copy_through_archive(const Agent& from, Agent& to) {
+  std::stringstream bytes;
+  torch::serialize::OutputArchive out;
+  from.save(out);
+  out.save_to(bytes);
+  torch::serialize::InputArchive in;
+  in.load_from(bytes);
+  to.load(in);
+}
+
 // The constant minimising the expectile loss over samples {0, 1} solves
 // tau (1 - e) = (1 - tau) e, so e = tau: 0.5 is the mean, larger tau leans to the top.
 TEST(Iql, ExpectileLossIsMinimisedAtTheExpectile) {
@@ -155,16 +167,8 @@ TEST(Iql, ACheckpointRestoresTheSameAgent) {
   s.discrete_gripper = gripper;
   IqlAgent agent(3, 2, s, 4);
   for (int i = 0; i < 20; ++i) agent.update(data);
-  std::stringstream bytes;
-  {
-    torch::serialize::OutputArchive out;
-    agent.save(out);
-    out.save_to(bytes);
-  }
   IqlAgent restored(3, 2, s, 99);
-  torch::serialize::InputArchive in;
-  in.load_from(bytes);
-  restored.load(in);
+  copy_through_archive(agent, restored);
   const float obs[3] = {0.3f, -1.0f, 0.5f};
   float a[2], b[2];
   agent.act(obs, a, false);
@@ -250,16 +254,8 @@ TEST(DiscreteIql, ActionWeightsAndACheckpointRoundTrip) {
   EXPECT_NEAR(weighted.action_probs(one)[0][1].item<double>(), 0.5, 0.1);
   EXPECT_THROW(weighted.set_action_weights({1.0}), std::invalid_argument);
 
-  std::stringstream bytes;
-  {
-    torch::serialize::OutputArchive out;
-    weighted.save(out);
-    out.save_to(bytes);
-  }
   DiscreteIqlAgent restored(1, 2, s, 77);
-  torch::serialize::InputArchive in;
-  in.load_from(bytes);
-  restored.load(in);
+  copy_through_archive(weighted, restored);
   EXPECT_TRUE(torch::equal(restored.action_probs(one), weighted.action_probs(one)));
   EXPECT_TRUE(torch::equal(restored.q_values(one), weighted.q_values(one)));
 }
