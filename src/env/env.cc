@@ -63,8 +63,10 @@ double episode_progress(double progress, double start, double goal) {
 ConfigSchema env_config_schema() {
   ConfigSchema schema;
   schema.add_string("task", "sweep-into", "MetaWorld task: sweep-into, drawer-open or soccer (a -v2 suffix is accepted)")
-      .add_string("init", "fixed", "start state: fixed (ERL-VLM's, as in the paper) or random (MetaWorld's ranges, seeded)",
-                  {"fixed", "random"})
+      .add_string("init", "fixed",
+                  "start state: fixed (ERL-VLM's, as in the paper), random (MetaWorld's hand start and object "
+                  "ranges, seeded) or random-objects (ERL-VLM's hand start, MetaWorld's object ranges)",
+                  {"fixed", "random", "random-objects"})
       .add_string("assets", "builtin", "scene source: builtin (the project's own MJCF) or metaworld:DIR (MetaWorld's asset folder)")
       .add_int("image_size", 224, "rendered image width and height in pixels")
       .add_string("render_quality", "fast", "fast (no shadows, multisampling or reflections) or full (as the scene XML says)",
@@ -99,7 +101,10 @@ std::vector<int> crop_from(const std::vector<double>& box, int64_t frame) {
 std::unique_ptr<Env> make_env(const Config& config) {
   const std::string task = canonical_task_name(config.get_string("task"));
   metaworld::SawyerOptions options;
-  options.start = config.get_string("init") == "random" ? metaworld::StartMode::Random : metaworld::StartMode::Fixed;
+  const std::string init = config.get_string("init");
+  options.start = init == "random"           ? metaworld::StartMode::Random
+                  : init == "random-objects" ? metaworld::StartMode::RandomObjects
+                                             : metaworld::StartMode::Fixed;
   options.assets = config.get_string("assets");
   const int64_t size = config.get_int("image_size");
   if (size < 1 || size > 4096) throw Error("image_size must be in 1..4096, got " + std::to_string(size));

@@ -75,6 +75,32 @@ TEST_P(EnvTaskTest, ResetsRespectTheirRanges) {
   EXPECT_EQ(fixed->reset(1), fixed->reset(2)) << "the fixed start ignores the seed";
 }
 
+// init=random-objects: the fixed start's hand (a handle moved aside nudges it by a few mm), the
+// objects in MetaWorld's random ranges. The expert still solves sweep-into and drawer-open from
+// there; in soccer the hand may start beside or past the ball, and the script fails most (docs/ENV.md).
+TEST_P(EnvTaskTest, RandomObjectsKeepTheFixedHandStart) {
+  ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());
+  auto env = make_test_env(GetParam(), {"init=random-objects"});
+  auto fixed = make_test_env(GetParam());
+  auto random = make_test_env(GetParam(), {"init=random"});
+  const std::vector<double> fixed_start = fixed->reset(0);
+  const Space& space = dynamic_cast<SawyerEnv&>(*random).reset_space();
+  EXPECT_EQ(dynamic_cast<SawyerEnv&>(*env).reset_space().low, space.low);
+  std::vector<std::vector<double>> objects;
+  for (uint64_t seed = 0; seed < 6; ++seed) {
+    const std::vector<double> start = env->reset(seed);
+    for (int i = 0; i < 3; ++i) EXPECT_NEAR(start[i], fixed_start[i], 0.01) << "hand coordinate " << i;
+    const metaworld::Vec3& obj = dynamic_cast<SawyerEnv&>(*env).sim().obj_init;
+    for (int i = 0; i < 2; ++i) {
+      EXPECT_GE(obj[i], space.low[i]);
+      EXPECT_LE(obj[i], space.high[i]);
+    }
+    objects.push_back({obj[0], obj[1]});
+  }
+  EXPECT_NE(objects[0], objects[1]) << "the objects' place should follow the seed";
+  if (GetParam().task != "soccer") EXPECT_GE(successes(*env, Policy::Expert, 100), 8);
+}
+
 // Positions the observation should hold, read from the simulator by name.
 TEST_P(EnvTaskTest, ObservationLayoutMatchesTheSimulator) {
   ERLVLM_SKIP_WITHOUT_ASSETS(GetParam());

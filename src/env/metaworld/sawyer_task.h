@@ -16,7 +16,9 @@ namespace erlvlm::env::metaworld {
 
 using Vec3 = std::array<double, 3>;
 
-enum class StartMode { Fixed, Random };
+// Random: MetaWorld's hand start and object ranges. RandomObjects: ERL-VLM's hand start with
+// MetaWorld's object ranges, so episodes differ while the hand stays where exploration finds the task.
+enum class StartMode { Fixed, Random, RandomObjects };
 
 // The slice of the simulation and episode that task code reads. Positions are world frame.
 struct SawyerSim {
@@ -58,7 +60,7 @@ class SawyerTask {
   std::string builtin_xml() const { return spec_.builtin_xml(); }
   std::string camera() const { return name() + "-v2"; }  // ERL-VLM's camera for the task
   const Vec3& hand_init(StartMode mode) const {
-    return mode == StartMode::Fixed ? spec_.hand_init_fixed : spec_.hand_init_random;
+    return mode == StartMode::Random ? spec_.hand_init_random : spec_.hand_init_fixed;
   }
   const Space& reset_space(StartMode mode) const {
     return mode == StartMode::Fixed ? spec_.reset_fixed : spec_.reset_random;
