@@ -10,15 +10,18 @@
 #   similarity clip-score and roboclip on the quick presets, for each task whose model folder
 #              MODELS/clip-<task> or MODELS/roboclip-<task> exists (docs/SIMILARITY.md)
 # Each part is an `erlvlm sweep` (docs/SWEEPS.md) of SEEDS seeds (paper: seed 1), JOBS runs at a
-# time. Resumable: a finished run is skipped, a killed one resumes from its checkpoint. EXTRA
-# (key=value ...) is added to every run (a smoke test: EXTRA="num_train_steps=4000" SEEDS=1
-# PARTS=methods). DRY_RUN=1 prints the runs' command lines only.
+# time; methods and similarity run on TASKS (default all three). Resumable: a finished run is
+# skipped, a killed one resumes from its checkpoint. EXTRA (key=value ...) is added to every run
+# (a smoke test: EXTRA="num_train_steps=4000" SEEDS=1 PARTS=methods). DRY_RUN=1 prints the
+# runs' command lines only.
 #   PARTS="methods noise" SEEDS="1 2 3 4 5" scripts/results.sh
+#   PARTS=methods TASKS=drawer-open SEEDS="1 2 3" scripts/results.sh
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ERLVLM=${ERLVLM:-build/apps/erlvlm}
 OUT=${OUT:-runs/results}
 PARTS=${PARTS:-"methods ablations noise paper similarity"}
+TASKS=${TASKS:-"sweep-into drawer-open soccer"}
 MODELS=${MODELS:-models}
 SEEDS=${SEEDS:-"1 2 3 4 5"}
 JOBS=${JOBS:-2}
@@ -49,7 +52,7 @@ sweep() {
 }
 
 part_methods() {
-  for task in sweep-into drawer-open soccer; do
+  for task in $TASKS; do
     sweep "methods/$task" <<EOF
 preset: configs/$task-quick.yaml
 grid:
@@ -100,7 +103,7 @@ EOF
 
 # The paper's descriptions from the method's preset; the score as defined (reward_normalize=none).
 part_similarity() {
-  for task in sweep-into drawer-open soccer; do
+  for task in $TASKS; do
     for method in clip-score roboclip; do
       local key=${method%-score} dir description
       dir=$MODELS/${method%-score}-$task
