@@ -10,7 +10,7 @@ segment: 1
 reset_update: 50
 eval_frequency: 2000
 num_eval_episodes: 1          # from the fixed start the deterministic policy repeats one episode: 5 gave the
-                              # same metrics in 5x the evaluation time; with init=random give more
+                              # same metrics in 5x the evaluation time; with random starts give more
 save_interval: 2000
 image_size: 71                # 47 + 24k: the reward CNN reads every pixel (docs/REWARD.md)
 max_episode_steps: 200

@@ -38,8 +38,9 @@ double column_sum(const fs::path& csv, const std::string& name) {
   return sum;
 }
 
-// drawer-open-quick cut to 10,000 steps: sessions at 3,000, 5,000, 7,000 and 9,000, 30 queries
-// each, 8 at a time.
+// drawer-open-quick from the fixed start with one evaluation episode (the preset's settings when
+// docs/PERFORMANCE.md's figures were taken), cut to 10,000 steps: sessions at 3,000, 5,000, 7,000
+// and 9,000, 30 queries each, 8 at a time.
 void BM_TrainAgainstASlowVlm(benchmark::State& state) {
   const bool async = state.range(0) != 0;
   FakeVlm server([](const Recorded& r, int) {
@@ -56,7 +57,7 @@ void BM_TrainAgainstASlowVlm(benchmark::State& state) {
     const fs::path run = root / (async ? "async" : "sync");
     const Config c = train::resolve_train_config(
         {std::string(ERLVLM_SOURCE_DIR) + "/configs/drawer-open-quick.yaml"},
-        {"num_train_steps=10000", "teacher=openai", "teacher.base_url=" + server.url(), "teacher.model=stand-in",
+        {"num_train_steps=10000", "init=fixed", "num_eval_episodes=1", "teacher=openai", "teacher.base_url=" + server.url(), "teacher.model=stand-in",
          "teacher.api_key_env=ERLVLM_BENCH_KEY", "teacher.concurrency=8", "teacher.timeout_s=30",
          std::string("async_feedback=") + (async ? "true" : "false")});
     train::TrainOptions o;
