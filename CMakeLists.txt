@@ -30,6 +30,18 @@ find_package(CLI11 CONFIG REQUIRED)
 # Torch's CMake config adds -D_GLIBCXX_USE_CXX11_ABI and its include dirs.
 find_package(Torch REQUIRED)
 
+# Targets that reuse erlvlm_rl's precompiled torch headers. An executable must compile as that
+# library does (-fPIC, not CMake's -fPIE), or GCC drops the PCH with -Winvalid-pch and parses
+# torch's headers once more per unit; -fPIC objects still link into a PIE.
+function(erlvlm_reuse_torch_pch target)
+  target_precompile_headers(${target} REUSE_FROM erlvlm_rl)
+  get_target_property(type ${target} TYPE)
+  if(type STREQUAL "EXECUTABLE")
+    set_target_properties(${target} PROPERTIES POSITION_INDEPENDENT_CODE OFF)
+    target_compile_options(${target} PRIVATE -fPIC)
+  endif()
+endfunction()
+
 # Modules, in dependency order (each may use only the ones before it). Each module's public
 # headers are in src/<module>/include/erlvlm/<module>/ and reach only the targets that link it,
 # so an include of a module not linked fails to compile:

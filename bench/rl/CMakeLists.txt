@@ -1,3 +1,3 @@
 add_executable(bench_rl bench_rl.cc $<TARGET_OBJECTS:erlvlm_bench_app_main>)
 target_link_libraries(bench_rl PRIVATE erlvlm_rl erlvlm_compute benchmark::benchmark)
-target_precompile_headers(bench_rl REUSE_FROM erlvlm_rl)
+erlvlm_reuse_torch_pch(bench_rl)

@@ -1,6 +1,6 @@
 add_executable(bench_train frame_store_bench.cc $<TARGET_OBJECTS:erlvlm_bench_app_main>)
 target_link_libraries(bench_train PRIVATE erlvlm_train benchmark::benchmark)
-target_precompile_headers(bench_train REUSE_FROM erlvlm_rl)
+erlvlm_reuse_torch_pch(bench_train)
 
 add_executable(bench_async_feedback async_feedback_bench.cc $<TARGET_OBJECTS:erlvlm_bench_app_main>)
 target_include_directories(bench_async_feedback PRIVATE ${CMAKE_SOURCE_DIR}/tests/teacher)

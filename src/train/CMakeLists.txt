@@ -11,4 +11,4 @@ target_link_libraries(erlvlm_train PUBLIC erlvlm_rl erlvlm_reward erlvlm_env erl
 # The libtorch files reuse the rl module's precompiled torch header.
 set_source_files_properties(schema.cc report.cc frame_store.cc run_dir.cc settings.cc checkpoint_state.cc metrics_table.cc
                             PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
-target_precompile_headers(erlvlm_train REUSE_FROM erlvlm_rl)
+erlvlm_reuse_torch_pch(erlvlm_train)
