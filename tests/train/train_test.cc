@@ -878,9 +878,12 @@ std::string last_metric(const fs::path& dir, const std::string& name) {
 }
 
 // The first command shows learning from ratings only if its policy fails before any rating:
-// the preset's first evaluation comes before the first session and does not succeed.
+// the preset's first evaluation comes before the first session and does not succeed, over
+// several episodes that differ (not the fixed start, where every episode repeats the first).
 TEST(FirstCommand, PresetFailsBeforeItsFirstRating) {
   const Config c = resolve_train_config({first_command_preset()}, {"progress=false", "eval_learned_return=false"});
+  EXPECT_GE(c.get_int("num_eval_episodes"), 5);
+  EXPECT_NE(c.get_string("init"), "fixed");
   const int64_t first_eval = c.get_int("eval_frequency");
   ASSERT_LT(first_eval, c.get_int("num_seed_steps") + c.get_int("num_unsup_steps"));
   fs::path dir = scratch("first-command-first-eval");
