@@ -878,23 +878,37 @@ std::string last_metric(const fs::path& dir, const std::string& name) {
 }
 
 // The first command shows learning from ratings only if its policy fails before any rating:
-// the preset's first evaluation comes before the first session and does not succeed, over
-// several episodes that differ (not the fixed start, where every episode repeats the first).
+// the preset's first evaluation comes before the first session, over several episodes that
+// differ (not the fixed start, where every episode repeats the first), and fails on most seeds.
+// Not on every seed: PEBBLE's exploration policy opens some drawers on about 1 seed in 5, and
+// which seeds depends on the CPU's kernel path (docs/RESULTS.md, "The first command"); measured
+// on seeds 1-10: 8 of 10 at 0.2 or less (mean 0.14) on the AVX-512 paths, 7 of 10 (0.28) on AVX2.
 TEST(FirstCommand, PresetFailsBeforeItsFirstRating) {
   const Config c = resolve_train_config({first_command_preset()}, {"progress=false", "eval_learned_return=false"});
   EXPECT_GE(c.get_int("num_eval_episodes"), 5);
   EXPECT_NE(c.get_string("init"), "fixed");
   const int64_t first_eval = c.get_int("eval_frequency");
   ASSERT_LT(first_eval, c.get_int("num_seed_steps") + c.get_int("num_unsup_steps"));
-  fs::path dir = scratch("first-command-first-eval");
-  TrainOptions o;
-  o.run_dir = dir.string();
-  o.show_progress = false;
-  o.stop_after_step = first_eval;
-  run_training(c, o);
-  ASSERT_EQ(last_metric(dir, "step"), std::to_string(first_eval));
-  EXPECT_EQ(last_metric(dir, "ratings"), "0");
-  EXPECT_LE(std::stod(last_metric(dir, "eval_success")), 0.2);
+  constexpr int kSeeds = 10;
+  int failed = 0;
+  double mean_success = 0;
+  for (int seed = 1; seed <= kSeeds; ++seed) {
+    fs::path dir = scratch("first-command-first-eval-" + std::to_string(seed));
+    TrainOptions o;
+    o.run_dir = dir.string();
+    o.show_progress = false;
+    o.stop_after_step = first_eval;
+    run_training(resolve_train_config({first_command_preset()},
+                                      {"progress=false", "eval_learned_return=false", "seed=" + std::to_string(seed)}),
+                 o);
+    ASSERT_EQ(last_metric(dir, "step"), std::to_string(first_eval));
+    EXPECT_EQ(last_metric(dir, "ratings"), "0");
+    const double success = std::stod(last_metric(dir, "eval_success"));
+    failed += success <= 0.2;
+    mean_success += success / kSeeds;
+  }
+  EXPECT_GE(failed, 6) << "of " << kSeeds << " seeds";
+  EXPECT_LE(mean_success, 0.4);
 }
 
 double pearson(const std::vector<double>& a, const std::vector<double>& b) {
