@@ -57,7 +57,8 @@ void BM_TrainAgainstASlowVlm(benchmark::State& state) {
     const fs::path run = root / (async ? "async" : "sync");
     const Config c = train::resolve_train_config(
         {std::string(ERLVLM_SOURCE_DIR) + "/configs/drawer-open-quick.yaml"},
-        {"num_train_steps=10000", "init=fixed", "num_eval_episodes=1", "teacher=openai", "teacher.base_url=" + server.url(), "teacher.model=stand-in",
+        {"num_train_steps=10000", "init=fixed", "num_eval_episodes=1", "teacher=openai",
+         "teacher.base_url=" + server.url(), "teacher.model=stand-in",
          "teacher.api_key_env=ERLVLM_BENCH_KEY", "teacher.concurrency=8", "teacher.timeout_s=30",
          std::string("async_feedback=") + (async ? "true" : "false")});
     train::TrainOptions o;
